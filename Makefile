@@ -1,0 +1,51 @@
+# Every install step lives here: `make demo` and `make test` run `make setup` first.
+SHELL := /bin/bash
+VENV ?= .venv
+PY := $(VENV)/bin/python
+PIP := $(VENV)/bin/pip
+STAMP := $(VENV)/.straw3d-installed
+APT_STAMP := /var/tmp/.straw3d-apt-done
+# Shared libraries `import bpy` needs on a bare Debian, and libusb for open3d.
+APT_PACKAGES := libusb-1.0-0 libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon0 libxext6 \
+	libsm6 libice6 libgl1 libegl1 libopengl0 libxt6
+DEMO_OUT ?= build/demo
+
+.PHONY: setup apt venv demo test test-fast bench straw3d straw3d-synthetic clean
+
+setup: $(APT_STAMP) $(STAMP)
+
+$(APT_STAMP):
+	@if dpkg -s $(APT_PACKAGES) >/dev/null 2>&1; then echo "apt: packages present"; \
+	else \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $(APT_PACKAGES); \
+	fi
+	@touch $@ 2>/dev/null || true
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || python3.11 -m venv $(VENV) || python3 -m venv $(VENV)
+	$(PIP) install -q --upgrade pip
+	$(PIP) install -q -e ".[train,ray,dev]"
+	@touch $@
+
+demo: setup
+	$(VENV)/bin/straw3d demo --out $(DEMO_OUT)
+
+test: setup
+	$(PY) -m pytest
+
+test-fast: setup
+	$(PY) -m pytest -m "not slow"
+
+bench: setup
+	$(PY) benchmarks/render_bench.py
+
+# Regenerates the dataset the default config describes.
+straw3d: setup
+	$(VENV)/bin/straw3d build --config configs/straw3d.yaml
+
+straw3d-synthetic: setup
+	$(VENV)/bin/straw3d build --config configs/straw3d-synthetic.yaml
+
+clean:
+	rm -rf build .pytest_cache
