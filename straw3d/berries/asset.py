@@ -50,6 +50,7 @@ class BerryAsset:
     attribution: str = ""
     content_hash: str = ""
     extra: dict = field(default_factory=dict)
+    texture_lowres: str | None = None  # a small copy of the texture for fast renders (optional)
 
     @property
     def mesh_path(self) -> Path:
@@ -78,6 +79,8 @@ class BerryAsset:
         out = [self.yaml_path, self.mesh_path]
         if self.calyx_faces:
             out.append(self.root / self.calyx_faces)
+        if self.texture_lowres:
+            out.append(self.root / self.texture_lowres)
         if self.mesh_path.suffix == ".obj":
             out += _obj_side_files(self.mesh_path)
         return sorted(set(out))
@@ -90,6 +93,7 @@ class BerryAsset:
             "mesh": self.mesh,
             "keypoints_3d": {k: [float(x) for x in v] for k, v in self.keypoints_3d.items()},
             "calyx_faces": self.calyx_faces,
+            "texture_lowres": self.texture_lowres,
             "cultivar": self.cultivar,
             "ripeness": self.ripeness,
             "source": self.source,
@@ -176,13 +180,18 @@ def load_berry(berry_dir, verify_hash: bool = True) -> BerryAsset:
     calyx = d.get("calyx_faces")
     if calyx and not (root / calyx).is_file():
         raise InputError(root / str(calyx), "calyx face list named in berry.yaml is missing", field="calyx_faces")
-    known = {"schema_version", "id", "units", "mesh", "keypoints_3d", "calyx_faces", "cultivar",
+    lowres = d.get("texture_lowres")
+    if lowres and ("/" in str(lowres) or not (root / str(lowres)).is_file()):
+        raise InputError(root / str(lowres), "low-resolution texture named in berry.yaml is missing",
+                         field="texture_lowres")
+    known = {"schema_version", "id", "units", "mesh", "keypoints_3d", "calyx_faces", "texture_lowres", "cultivar",
              "ripeness", "source", "licence", "attribution", "content_hash"}
     asset = BerryAsset(
         root=root, id=d["id"], mesh=mesh, keypoints_3d=keypoints, units="m", calyx_faces=calyx,
         cultivar=str(d.get("cultivar", "unknown")), ripeness=ripeness, source=str(d.get("source", "")),
         licence=str(d.get("licence", "")), attribution=str(d.get("attribution", "")),
         content_hash=str(d.get("content_hash", "")), extra={k: v for k, v in d.items() if k not in known},
+        texture_lowres=str(lowres) if lowres else None,
     )
     if verify_hash and asset.content_hash:
         actual = compute_content_hash(asset)

@@ -12,6 +12,7 @@ import os
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 from straw3d.errors import Straw3DError
@@ -22,11 +23,12 @@ class BlenderWorkerError(Straw3DError):
 
 
 def run_blender_script(module: str, job: dict, timeout_s: float | None = None, threads: int | None = None,
-                       log_path=None) -> dict:
+                       log_path=None, poll=None, poll_interval_s: float = 0.5) -> dict:
     """Run ``python -m <module> JOB.json RESULT.json`` in a new interpreter and return RESULT.
 
     ``module`` is a module of ``blender_scripts`` (e.g. ``"blender_scripts.render_views"``); it
     reads the job JSON and writes its result JSON. Stdout/stderr go to ``log_path`` when given.
+    ``poll()``, when given, is called every ``poll_interval_s`` while the worker runs (progress).
     Raises :class:`BlenderWorkerError` with the log's tail when the worker fails or times out.
     """
     with tempfile.TemporaryDirectory(prefix="straw3d-job-") as tmp:
@@ -39,15 +41,32 @@ def run_blender_script(module: str, job: dict, timeout_s: float | None = None, t
         log = Path(log_path) if log_path else Path(tmp) / "worker.log"
         log.parent.mkdir(parents=True, exist_ok=True)
         with open(log, "ab") as log_file:
+            proc = subprocess.Popen(
+                [sys.executable, "-m", module, str(job_path), str(result_path)],
+                stdout=log_file, stderr=subprocess.STDOUT, env=env,
+                cwd=Path(__file__).resolve().parents[2],
+            )
+            deadline = None if timeout_s is None else time.monotonic() + timeout_s
             try:
-                proc = subprocess.run(
-                    [sys.executable, "-m", module, str(job_path), str(result_path)],
-                    stdout=log_file, stderr=subprocess.STDOUT, env=env, timeout=timeout_s,
-                    cwd=Path(__file__).resolve().parents[2],
-                )
+                while True:
+                    try:
+                        proc.wait(timeout=poll_interval_s if poll else None)
+                        break
+                    except subprocess.TimeoutExpired:
+                        if deadline is not None and time.monotonic() > deadline:
+                            raise
+                        poll()
+                    if deadline is not None and time.monotonic() > deadline:
+                        raise subprocess.TimeoutExpired(module, timeout_s)
                 failed = proc.returncode != 0 and f"exit code {proc.returncode}"
             except subprocess.TimeoutExpired:
                 failed = f"timed out after {timeout_s:.0f} s"
+            finally:
+                if proc.poll() is None:  # timed out or interrupted: never leave a Blender behind
+                    proc.kill()
+                    proc.wait()
+            if poll and not failed:
+                poll()
         if failed or not result_path.exists():
             tail = log.read_bytes()[-3000:].decode(errors="replace")
             raise BlenderWorkerError(f"Blender worker {module} failed ({failed or 'no result'}); log {log}:\n{tail}")

@@ -1,0 +1,82 @@
+"""Render a virtual turntable capture session: RGBA PNGs of a berry on two picks, one per camera.
+
+Run as ``python -m blender_scripts.capture JOB.json RESULT.json`` (through
+``straw3d.render.worker.run_blender_script``); ``photogrammetry.capture`` writes the job and turns
+the PNGs into photos (background, sensor noise, JPEG, EXIF). Everything geometric (cameras, picks,
+sun directions) is decided there in numpy; this script only builds and renders the scene.
+
+Job: ``{"mesh": {"vertices", "faces", "uv": .npy paths, "texture": png}, "picks": [{"start",
+"end", "radius"}], "views": [{"name", "K", "R", "t", "width", "height", "sun_direction"}],
+"out_dir", "samples", "sensor_width_mm", "sun": {...}, "sky": {...}, "material": {...}}``.
+"""
+
+import bpy  # noqa: I001  (first import: see blender_scripts/scene.py)
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import mathutils
+import numpy as np
+
+from blender_scripts import scene as sc
+from straw3d.geometry.camera import opencv_to_blender
+
+
+def _pick(name: str, start, end, radius: float, material):
+    """A thin cylinder from ``start`` to ``end`` (world, metres)."""
+    a, b = np.asarray(start, float), np.asarray(end, float)
+    d = b - a
+    bpy.ops.mesh.primitive_cylinder_add(vertices=16, radius=float(radius), depth=float(np.linalg.norm(d)),
+                                        location=[float(x) for x in (a + b) / 2.0])
+    obj = bpy.context.active_object
+    obj.name = name
+    obj.rotation_mode = "QUATERNION"
+    obj.rotation_quaternion = mathutils.Vector([float(x) for x in d]).normalized().to_track_quat("Z", "Y")
+    obj.data.materials.append(material)
+    return obj
+
+
+def main(job_path: str, result_path: str) -> None:
+    job = json.loads(Path(job_path).read_text())
+    views = job["views"]
+    scene = sc.reset_scene("CYCLES")
+    threads = int(os.environ.get("STRAW3D_BLENDER_THREADS", "0") or 0)
+    sc.configure_cycles(scene, width=views[0]["width"], height=views[0]["height"], samples=int(job["samples"]),
+                        adaptive=True, adaptive_threshold=0.02, denoise=False, threads=threads, transparent=True)
+    device = sc.select_device(scene, job.get("device", "cpu"))
+    sc.set_png_output(scene, "8")
+
+    m = job["mesh"]
+    mat = job.get("material", {})
+    berry = sc.mesh_object("berry", np.load(m["vertices"]), np.load(m["faces"]), uv=np.load(m["uv"]))
+    berry.data.materials.append(sc.texture_material("berry", m["texture"], kind="principled",
+                                                    roughness=float(mat.get("roughness", 0.45)),
+                                                    specular=float(mat.get("specular", 0.5))))
+    wood = sc.flat_material("pick", job.get("pick_rgb", [0.72, 0.58, 0.40]), roughness=0.7)
+    for i, p in enumerate(job["picks"]):
+        _pick(f"pick_{i}", p["start"], p["end"], p["radius"], wood)
+
+    light = sc.OutdoorLight(scene)
+    cam = sc.camera_object(scene)
+    sun, sky = job["sun"], job["sky"]
+    out_dir = Path(job["out_dir"])
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files, t0 = [], time.perf_counter()
+    for v in views:
+        bc = opencv_to_blender(np.array(v["K"]), np.array(v["R"]), np.array(v["t"]), v["width"], v["height"],
+                               sensor_width_mm=float(job["sensor_width_mm"]))
+        sc.set_camera(scene, cam, bc)
+        light.set(v["sun_direction"], sun["strength"], sun["color"], sun["angle_deg"], sky["color"], sky["strength"])
+        path = out_dir / (Path(v["name"]).stem + ".png")
+        sc.render_to(scene, str(path))
+        files.append(str(path))
+    result = {"files": files, "seconds": time.perf_counter() - t0, "device": device,
+              "blender_version": bpy.app.version_string, "peak_rss_mb": sc.peak_rss_mb()}
+    Path(result_path).write_text(json.dumps(result))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], sys.argv[2])

@@ -1,0 +1,94 @@
+"""Blender worker: render a list of views of one berry mesh to RGBA PNGs.
+
+Run as ``python -m blender_scripts.render_views JOB.json RESULT.json`` (through
+``straw3d.render.worker.run_blender_script``). The job is written by ``straw3d.render.views``:
+the mesh as numpy arrays (so face order is the asset's), a texture PNG, Cycles settings, and per
+view the OpenCV camera (K, R_obj2cam, t_obj2cam) and lighting. One process renders every view,
+with persistent data, so the scene and its BVH are built once.
+"""
+
+import bpy  # noqa: I001  (first: bpy must load before anything bundling another Embree)
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from blender_scripts import scene as sc
+from straw3d.geometry.camera import opencv_to_blender
+
+
+def _write_json(path: Path, obj) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj))
+    os.replace(tmp, path)
+
+
+def main(job_path: str, result_path: str) -> None:
+    t_start = time.perf_counter()
+    job = json.loads(Path(job_path).read_text())
+    out_dir = Path(job["out_dir"])
+    out_dir.mkdir(parents=True, exist_ok=True)
+    progress = Path(job["progress_path"]) if job.get("progress_path") else None
+
+    scene = sc.reset_scene("CYCLES")
+    threads = int(job.get("threads") or os.environ.get("STRAW3D_BLENDER_THREADS") or 0)
+    cyc = job["cycles"]
+    first = job["views"][0]
+    sc.configure_cycles(scene, width=first["image_size"], height=first["image_size"], threads=threads, **cyc)
+    device = sc.select_device(scene, job.get("device", "auto"))
+    print(f"straw3d render_views: device {device}", flush=True)
+    sc.set_png_output(scene, "16")
+
+    arrays = np.load(job["mesh_npz"], allow_pickle=False)
+    berry = sc.mesh_object("berry", arrays["vertices"], arrays["faces"], arrays["uv"])
+    mat = job["material"]
+    berry.data.materials.append(sc.texture_material("fruit", job["texture"], mat["kind"], mat["roughness"]))
+    calyx = np.asarray(job.get("holdout_faces") or [], dtype=np.int64)
+    if calyx.size:
+        berry.data.materials.append(sc.holdout_material("calyx_holdout"))
+        sc.set_face_materials(berry, calyx, 1)
+
+    light = sc.OutdoorLight(scene)
+    cam = sc.camera_object(scene)
+    probe = job.get("probe_points") or []
+    setup_s = time.perf_counter() - t_start
+
+    results = []
+    for n, view in enumerate(job["views"]):
+        size = int(view["image_size"])
+        bc = opencv_to_blender(np.array(view["K"]), np.array(view["R_obj2cam"]), np.array(view["t_obj2cam"]),
+                               size, size, sensor_width_mm=float(job["sensor_width_mm"]))
+        sc.set_camera(scene, cam, bc)
+        L = view["lighting"]
+        light.set(L["sun_direction_obj"], L["sun_strength"], L["sun_color_rgb"], L["sun_angle_deg"],
+                  L["sky_color_rgb"], L["sky_strength"])
+        # Noise pattern from the view's seed: the same job renders the same pixels.
+        scene.cycles.seed = int(view.get("seed", 0)) & 0x7FFFFFFF
+        path = out_dir / f"view_{int(view['view_index']):04d}.png"
+        t0 = time.perf_counter()
+        sc.render_to(scene, path)
+        dt = time.perf_counter() - t0
+        rec = {"view_index": view["view_index"], "image": str(path), "seconds": dt, "rss_mb": sc.rss_mb()}
+        if probe:
+            rec["probe_uv"] = sc.project_points_bpy(scene, cam, probe)
+        results.append(rec)
+        if progress is not None:
+            _write_json(progress, {"done": n + 1, "total": len(job["views"])})
+
+    _write_json(Path(result_path), {
+        "blender_version": bpy.app.version_string,
+        "device": device,
+        "threads": scene.render.threads,
+        "setup_s": setup_s,
+        "total_s": time.perf_counter() - t_start,
+        "peak_rss_mb": sc.peak_rss_mb(),
+        "views": results,
+    })
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], sys.argv[2])

@@ -1,0 +1,106 @@
+"""A :class:`Sample` as WebDataset tar members and back (docs/dataset_format.md, "Samples").
+
+Members share the basename ``<key>``: ``rgb.png``, ``mask.png``, ``json`` and optionally
+``depth.npy``. Decoding never unpickles: PNGs go through OpenCV, JSON through :mod:`json`, depth
+through ``numpy.load(allow_pickle=False)``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+
+import cv2
+import numpy as np
+
+from straw3d.dataset.sample import Sample, parse_key
+from straw3d.errors import InputError
+
+RGB, MASK, JSON, DEPTH = "rgb.png", "mask.png", "json", "depth.npy"
+REQUIRED_MEMBERS = (RGB, MASK, JSON)
+MEMBERS = (JSON, RGB, MASK, DEPTH)  # the order they are written in, fixed so shards are reproducible
+# Fixed PNG settings: the same pixels always give the same bytes, hence the same shard checksums.
+_PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 3]
+
+
+def _json_default(obj):
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    raise TypeError(f"cannot store {type(obj).__name__} in a sample's json")
+
+
+def encode_meta(meta: dict, key: str = "") -> bytes:
+    try:
+        text = json.dumps(meta, default=_json_default, allow_nan=False, sort_keys=True)
+    except (TypeError, ValueError) as e:
+        raise InputError(None, f"sample {key}: annotation cannot be written as JSON ({e})", field="json") from None
+    return text.encode("utf-8")
+
+
+def _encode_png(img: np.ndarray, key: str, member: str) -> bytes:
+    ok, buf = cv2.imencode(".png", img, _PNG_PARAMS)
+    if not ok:
+        raise InputError(None, f"sample {key}: OpenCV could not encode the image", field=member)
+    return buf.tobytes()
+
+
+def encode_sample(sample: Sample) -> dict[str, bytes]:
+    """``{member extension: bytes}`` in write order. Checks shapes so no malformed sample is stored."""
+    key = sample.key
+    parse_key(key)
+    rgb, mask = np.asarray(sample.rgb), np.asarray(sample.mask)
+    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise InputError(None, f"sample {key}: expected an (H, W, 3) uint8 image, got {rgb.dtype} {rgb.shape}", field=RGB)
+    if mask.dtype != np.uint8 or mask.shape != rgb.shape[:2]:
+        raise InputError(None, f"sample {key}: expected an (H, W) uint8 mask matching rgb {rgb.shape[:2]}, "
+                         f"got {mask.dtype} {mask.shape}", field=MASK)
+    out = {
+        JSON: encode_meta(sample.meta, key),
+        RGB: _encode_png(cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), key, RGB),
+        MASK: _encode_png(mask, key, MASK),
+    }
+    if sample.depth is not None:
+        depth = np.asarray(sample.depth)
+        if depth.dtype != np.float32 or depth.shape != rgb.shape[:2]:
+            raise InputError(None, f"sample {key}: expected (H, W) float32 depth, got {depth.dtype} {depth.shape}",
+                             field=DEPTH)
+        buf = io.BytesIO()
+        np.save(buf, depth, allow_pickle=False)
+        out[DEPTH] = buf.getvalue()
+    return out
+
+
+def _decode_png(data: bytes, flags: int, where: str) -> np.ndarray:
+    img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), flags)
+    if img is None:
+        raise InputError(where, "not a readable PNG")
+    return img
+
+
+def decode_members(key: str, members: dict[str, bytes], source=None) -> Sample:
+    """The :class:`Sample` of one record. Raises :class:`InputError` naming the shard, key and member."""
+    where = f"{source}: {key}" if source else key
+    missing = [m for m in REQUIRED_MEMBERS if m not in members]
+    if missing:
+        raise InputError(where, f"missing member(s) {', '.join(missing)}")
+    rgb = _decode_png(members[RGB], cv2.IMREAD_UNCHANGED, f"{where}.{RGB}")
+    if rgb.dtype != np.uint8 or rgb.ndim != 3 or rgb.shape[2] != 3:
+        raise InputError(f"{where}.{RGB}", f"expected 8-bit RGB, got {rgb.dtype} {rgb.shape}")
+    mask = _decode_png(members[MASK], cv2.IMREAD_UNCHANGED, f"{where}.{MASK}")
+    if mask.dtype != np.uint8 or mask.ndim != 2:
+        raise InputError(f"{where}.{MASK}", f"expected an 8-bit single-channel mask, got {mask.dtype} {mask.shape}")
+    try:
+        meta = json.loads(members[JSON].decode("utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise InputError(f"{where}.{JSON}", f"not valid JSON: {e}") from None
+    if not isinstance(meta, dict):
+        raise InputError(f"{where}.{JSON}", "expected a JSON object")
+    depth = None
+    if DEPTH in members:
+        try:
+            depth = np.load(io.BytesIO(members[DEPTH]), allow_pickle=False)
+        except (ValueError, OSError, EOFError) as e:  # ValueError includes "Object arrays cannot be loaded when allow_pickle=False"
+            raise InputError(f"{where}.{DEPTH}", f"not a plain .npy array: {e}") from None
+    return Sample(key=key, rgb=cv2.cvtColor(rgb, cv2.COLOR_BGR2RGB), mask=mask, meta=meta, depth=depth)

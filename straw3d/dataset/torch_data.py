@@ -1,0 +1,247 @@
+"""PyTorch datasets over Straw3D shards (issue 3, "a PyTorch streaming dataset").
+
+Shards are plain tar files (docs/dataset_format.md): PNG and JSON members only, decoded with
+PIL and ``json`` -- nothing is ever unpickled. Two datasets share one encoder:
+
+* :class:`ShardStream` (``IterableDataset``): streams shards, split across DataLoader workers,
+  with a seeded shuffle of the shard order and a seeded shuffle buffer; for datasets that do
+  not fit in memory (the paper preset).
+* :class:`SampleTensors` (map-style): decodes a small set once and keeps it in memory (the
+  cpu-small preset and the tests).
+
+Each item is a dict of tensors: ``image`` (3, S, S) float in [0, 1], ``heatmaps`` (2, h, h)
+Gaussian targets for (top, tip), ``keypoints`` (2, 2) (u, v) in pixels of the stored image
+(256 px), ``visible`` (2,), ``angles`` (phi, theta) degrees, ``direction`` (3,) unit V, and
+``key`` (str).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import tarfile
+from pathlib import Path
+from typing import Iterable, Iterator
+
+import numpy as np
+import torch
+from PIL import Image
+from torch.utils.data import Dataset, IterableDataset, get_worker_info
+
+from straw3d.dataset.sample import Sample
+from straw3d.errors import InputError
+from straw3d.seeds import derive_seed
+
+KEYPOINT_NAMES = ("top", "tip")
+
+
+# ---- dataset files --------------------------------------------------------------------------
+def load_manifest(dataset_dir) -> dict:
+    path = Path(dataset_dir) / "manifest.json"
+    if not path.exists():
+        raise InputError(path, "no manifest.json: is this a Straw3D dataset folder (`straw3d render`)?")
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise InputError(path, f"not valid JSON: {e}") from None
+
+
+def manifest_hash(dataset_dir) -> str:
+    """sha256 of manifest.json: it lists every shard's sha256, so it pins the whole dataset."""
+    return hashlib.sha256((Path(dataset_dir) / "manifest.json").read_bytes()).hexdigest()
+
+
+def shard_paths(dataset_dir, berry_ids: Iterable[str] | None = None) -> list[Path]:
+    """The dataset's shards, optionally only those of ``berry_ids`` (shards are per berry)."""
+    root = Path(dataset_dir) / "shards"
+    paths = sorted(root.glob("*.tar"))
+    if not paths:
+        raise InputError(root, "no shards (*.tar) found")
+    if berry_ids is None:
+        return paths
+    wanted = set(berry_ids)
+    chosen = [p for p in paths if p.name.rsplit("-", 1)[0] in wanted]
+    missing = wanted - {p.name.rsplit("-", 1)[0] for p in chosen}
+    if missing:
+        raise InputError(root, f"no shards for berries {sorted(missing)}")
+    return chosen
+
+
+def _read_tar(path: Path) -> Iterator[Sample]:
+    """Reader of the documented tar layout, used until/unless straw3d.dataset.shards exists."""
+    groups: dict[str, dict[str, bytes]] = {}
+    order: list[str] = []
+    try:
+        with tarfile.open(path, "r") as tar:
+            for member in tar:
+                if not member.isfile():
+                    continue
+                name = Path(member.name).name
+                key, _, ext = name.partition(".")
+                if key not in groups:
+                    groups[key] = {}
+                    order.append(key)
+                groups[key][ext] = tar.extractfile(member).read()
+    except (tarfile.TarError, OSError) as e:
+        raise InputError(path, f"cannot read shard: {e}") from None
+    for key in order:
+        parts = groups[key]
+        for ext in ("rgb.png", "mask.png", "json"):
+            if ext not in parts:
+                raise InputError(path, f"sample '{key}' has no member '{key}.{ext}'")
+        try:
+            meta = json.loads(parts["json"])
+            rgb = np.asarray(Image.open(io.BytesIO(parts["rgb.png"])).convert("RGB"))
+            mask = np.asarray(Image.open(io.BytesIO(parts["mask.png"])).convert("L"))
+        except (json.JSONDecodeError, OSError) as e:
+            raise InputError(path, f"sample '{key}' does not decode: {e}") from None
+        yield Sample(key=key, rgb=rgb, mask=mask, meta=meta)
+
+
+def iter_shard(path) -> Iterator[Sample]:
+    """Samples of one shard, via the dataset stage's reader when it is installed."""
+    try:
+        from straw3d.dataset.shards import iter_shard as stage_iter_shard
+    except ImportError:
+        stage_iter_shard = None
+    if stage_iter_shard is not None:
+        yield from stage_iter_shard(path)
+    else:
+        yield from _read_tar(Path(path))
+
+
+def iter_samples(dataset_dir, berry_ids: Iterable[str] | None = None) -> Iterator[Sample]:
+    wanted = None if berry_ids is None else set(berry_ids)
+    for path in shard_paths(dataset_dir, wanted):
+        for s in iter_shard(path):
+            if wanted is None or s.meta.get("berry_id") in wanted:
+                yield s
+
+
+# ---- one sample -> tensors ------------------------------------------------------------------
+def sample_targets(sample: Sample, where="") -> dict:
+    """Key points (2, 2) px, visibility (2,), (phi, theta) deg and V of a sample, checked."""
+    meta = sample.meta
+    src = where or sample.key
+    try:
+        kp = np.array([meta["keypoints"][n][:2] for n in KEYPOINT_NAMES], dtype=np.float32)
+        vis = np.array([meta["keypoints"][n][2] for n in KEYPOINT_NAMES], dtype=np.float32)
+        angles = np.array([meta["angles_deg"]["phi"], meta["angles_deg"]["theta"]], dtype=np.float32)
+        direction = np.asarray(meta["direction_cam"], dtype=np.float32).reshape(3)
+    except (KeyError, IndexError, TypeError, ValueError) as e:
+        raise InputError(src, f"annotation incomplete ({e!r}); see docs/dataset_format.md", field="json") from None
+    return {"keypoints": kp, "visible": vis, "angles": angles, "direction": direction}
+
+
+def encode_sample(sample: Sample, input_size: int, heatmap_size: int, sigma: float) -> dict:
+    """Tensors for one sample: image resized to ``input_size``; heatmaps at ``heatmap_size``
+    with Gaussian std ``sigma`` heatmap pixels (the paper: sigma = 2 at 64x64 for 256 input)."""
+    from straw3d.train.heatmaps import gaussian_heatmaps
+
+    import cv2
+
+    rgb = sample.rgb
+    size = rgb.shape[1]
+    if rgb.shape[0] != size:
+        raise InputError(sample.key, f"image is {rgb.shape[1]}x{rgb.shape[0]}, expected square", field="rgb.png")
+    if size != input_size:
+        rgb = cv2.resize(rgb, (input_size, input_size), interpolation=cv2.INTER_AREA)
+    t = sample_targets(sample)
+    hm = gaussian_heatmaps(t["keypoints"], size, heatmap_size, sigma)
+    out = {k: torch.from_numpy(v) for k, v in t.items()}
+    out["image"] = torch.from_numpy(np.ascontiguousarray(rgb.transpose(2, 0, 1))).float().div_(255.0)
+    out["heatmaps"] = torch.from_numpy(hm)
+    out["image_size"] = torch.tensor(float(size))
+    out["key"] = sample.key
+    return out
+
+
+# ---- datasets --------------------------------------------------------------------------------
+class SampleTensors(Dataset):
+    """All samples of ``berry_ids`` decoded once and kept in memory (small sets)."""
+
+    def __init__(self, dataset_dir, berry_ids, input_size=256, heatmap_size=64, sigma=2.0,
+                 progress: bool = False):
+        samples = iter_samples(dataset_dir, berry_ids)
+        if progress:
+            from tqdm import tqdm
+
+            samples = tqdm(samples, desc="decode", unit="img", leave=False)
+        self.items = [encode_sample(s, input_size, heatmap_size, sigma) for s in samples]
+        if not self.items:
+            raise InputError(dataset_dir, f"no samples for berries {sorted(berry_ids)}")
+
+    def __len__(self):
+        return len(self.items)
+
+    def __getitem__(self, i):
+        return self.items[i]
+
+
+class ShardStream(IterableDataset):
+    """Streams the shards of ``berry_ids``; call :meth:`set_epoch` before each epoch.
+
+    Randomness (all from ``seed``, epoch and worker id via :func:`straw3d.seeds.derive_seed`):
+    the shard order per epoch, and a shuffle buffer of ``buffer`` samples. With several DataLoader
+    workers each reads a disjoint subset: whole shards when there are enough, else every n-th
+    sample, so no sample is seen twice per epoch.
+    """
+
+    def __init__(self, dataset_dir, berry_ids, input_size=256, heatmap_size=64, sigma=2.0,
+                 seed: int = 0, shuffle: bool = True, buffer: int = 256):
+        self.paths = shard_paths(dataset_dir, berry_ids)
+        self.berry_ids = set(berry_ids)
+        self.input_size, self.heatmap_size, self.sigma = input_size, heatmap_size, sigma
+        self.seed, self.shuffle, self.buffer = int(seed), shuffle, int(buffer)
+        self.epoch = 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def _raw(self, rng) -> Iterator[Sample]:
+        info = get_worker_info()
+        wid, nw = (info.id, info.num_workers) if info else (0, 1)
+        paths = list(self.paths)
+        if self.shuffle:
+            # Same permutation in every worker (no worker id in the seed), so the split is disjoint.
+            perm = np.random.default_rng(derive_seed(self.seed, "shards", self.epoch)).permutation(len(paths))
+            paths = [paths[i] for i in perm]
+        by_shard = len(paths) >= nw
+        mine = paths[wid::nw] if by_shard else paths
+        n = 0
+        for p in mine:
+            for s in iter_shard(p):
+                if s.meta.get("berry_id") not in self.berry_ids:
+                    continue
+                if by_shard or n % nw == wid:
+                    yield s
+                n += 1
+
+    def __iter__(self):
+        info = get_worker_info()
+        wid = info.id if info else 0
+        rng = np.random.default_rng(derive_seed(self.seed, "buffer", self.epoch, wid))
+        enc = lambda s: encode_sample(s, self.input_size, self.heatmap_size, self.sigma)  # noqa: E731
+        if not self.shuffle or self.buffer <= 1:
+            for s in self._raw(rng):
+                yield enc(s)
+            return
+        buf: list[Sample] = []
+        for s in self._raw(rng):
+            if len(buf) < self.buffer:
+                buf.append(s)
+                continue
+            i = int(rng.integers(len(buf)))
+            out, buf[i] = buf[i], s
+            yield enc(out)
+        rng.shuffle(buf)
+        for s in buf:
+            yield enc(s)
+
+
+def collate(items: list[dict]) -> dict:
+    """Stack tensors; keep keys as a list of str."""
+    out = {k: torch.stack([it[k] for it in items]) for k in items[0] if k != "key"}
+    out["key"] = [it["key"] for it in items]
+    return out

@@ -1,0 +1,93 @@
+"""Stacked hourglass key point detector (Newell et al., ECCV 2016; paper Sec. III-B).
+
+As in the paper: S stacks (default 8) of residual-module hourglasses with intermediate
+supervision; each stack ends in a convolution and a sigmoid giving two heatmaps (top, tip).
+The forward pass returns the *logits* of every stack: the sigmoid is folded into the loss
+(``binary_cross_entropy_with_logits`` is the paper's BCE of sigmoid outputs, computed stably)
+and applied explicitly at inference (:meth:`StackedHourglass.predict`).
+
+Layout follows Newell et al.: a stem (7x7 stride-2 conv, residual, max-pool, residuals) reduces
+the input by 4 (256 -> 64 heatmaps), then each stack is hourglass -> residual -> 1x1 conv -> 1x1
+conv to 2 heatmaps, and the heatmaps and features are projected back and added to the next
+stack's input. ``depth`` is the number of down-samplings per hourglass (4 at 64 x 64).
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+from torch.nn import functional as F
+
+
+class Residual(nn.Module):
+    """Pre-activation bottleneck residual module (Newell et al., Fig. 4 left)."""
+
+    def __init__(self, cin: int, cout: int):
+        super().__init__()
+        mid = max(cout // 2, 1)
+        self.body = nn.Sequential(
+            nn.BatchNorm2d(cin), nn.ReLU(inplace=True), nn.Conv2d(cin, mid, 1),
+            nn.BatchNorm2d(mid), nn.ReLU(inplace=True), nn.Conv2d(mid, mid, 3, padding=1),
+            nn.BatchNorm2d(mid), nn.ReLU(inplace=True), nn.Conv2d(mid, cout, 1),
+        )
+        self.skip = nn.Identity() if cin == cout else nn.Conv2d(cin, cout, 1)
+
+    def forward(self, x):
+        return self.body(x) + self.skip(x)
+
+
+class Hourglass(nn.Module):
+    """One hourglass of ``depth`` levels: skip branch + (pool, residual, recurse, residual, upsample)."""
+
+    def __init__(self, depth: int, channels: int):
+        super().__init__()
+        self.up = Residual(channels, channels)
+        self.low1 = Residual(channels, channels)
+        self.low2 = Hourglass(depth - 1, channels) if depth > 1 else Residual(channels, channels)
+        self.low3 = Residual(channels, channels)
+
+    def forward(self, x):
+        skip = self.up(x)
+        low = self.low3(self.low2(self.low1(F.max_pool2d(x, 2))))
+        return skip + F.interpolate(low, size=skip.shape[-2:], mode="nearest")
+
+
+class StackedHourglass(nn.Module):
+    def __init__(self, n_stacks: int = 8, channels: int = 256, depth: int = 4, n_keypoints: int = 2):
+        super().__init__()
+        c = channels
+        self.n_stacks = n_stacks
+        self.stem = nn.Sequential(
+            nn.Conv2d(3, c // 4, 7, stride=2, padding=3), nn.BatchNorm2d(c // 4), nn.ReLU(inplace=True),
+            Residual(c // 4, c // 2), nn.MaxPool2d(2), Residual(c // 2, c // 2), Residual(c // 2, c),
+        )
+        self.hourglasses = nn.ModuleList(Hourglass(depth, c) for _ in range(n_stacks))
+        self.features = nn.ModuleList(
+            nn.Sequential(Residual(c, c), nn.Conv2d(c, c, 1), nn.BatchNorm2d(c), nn.ReLU(inplace=True))
+            for _ in range(n_stacks)
+        )
+        self.heads = nn.ModuleList(nn.Conv2d(c, n_keypoints, 1) for _ in range(n_stacks))
+        self.merge_features = nn.ModuleList(nn.Conv2d(c, c, 1) for _ in range(n_stacks - 1))
+        self.merge_heatmaps = nn.ModuleList(nn.Conv2d(n_keypoints, c, 1) for _ in range(n_stacks - 1))
+
+    def forward(self, image: torch.Tensor) -> list[torch.Tensor]:
+        """(B, 3, H, W) in [0, 1] -> list of S heatmap logits (B, 2, H/4, W/4)."""
+        x = self.stem(image - 0.5)
+        outs = []
+        for i in range(self.n_stacks):
+            f = self.features[i](self.hourglasses[i](x))
+            logits = self.heads[i](f)
+            outs.append(logits)
+            if i < self.n_stacks - 1:
+                x = x + self.merge_features[i](f) + self.merge_heatmaps[i](torch.sigmoid(logits))
+        return outs
+
+    @torch.no_grad()
+    def predict(self, image: torch.Tensor) -> torch.Tensor:
+        """(S, B, 2, h, w) sigmoid heatmaps of every stack."""
+        return torch.sigmoid(torch.stack(self.forward(image)))
+
+
+def heatmap_loss(stack_logits: list[torch.Tensor], target: torch.Tensor) -> torch.Tensor:
+    """Intermediate supervision: mean over stacks of the mean BCE against Gaussian targets."""
+    return torch.stack([F.binary_cross_entropy_with_logits(l, target) for l in stack_logits]).mean()
