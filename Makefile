@@ -42,6 +42,10 @@ bench: setup
 
 # Regenerates the dataset the default config describes.
 straw3d: setup
+	@test -f data/berries/ycb_012/berry.yaml || $(VENV)/bin/straw3d import-mesh \
+	  samples/ycb_012_strawberry/textured.obj --id ycb_012 --out data/berries --ripeness ripe \
+	  --source "YCB google_16k scan (samples/ycb_012_strawberry)" --licence "CC BY 4.0" \
+	  --attribution "YCB Object and Model Set, object 012 (Calli et al. 2015), CC BY 4.0"
 	$(VENV)/bin/straw3d build --config configs/straw3d.yaml
 
 straw3d-synthetic: setup

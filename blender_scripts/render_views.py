@@ -38,7 +38,8 @@ def main(job_path: str, result_path: str) -> None:
     threads = int(job.get("threads") or os.environ.get("STRAW3D_BLENDER_THREADS") or 0)
     cyc = job["cycles"]
     first = job["views"][0]
-    sc.configure_cycles(scene, width=first["image_size"], height=first["image_size"], threads=threads, **cyc)
+    sc.configure_cycles(scene, width=first["image_size"], height=first["image_size"], threads=threads,
+                        overrides=job.get("cycles_overrides"), **cyc)
     device = sc.select_device(scene, job.get("device", "auto"))
     print(f"straw3d render_views: device {device}", flush=True)
     sc.set_png_output(scene, "16")
@@ -53,6 +54,7 @@ def main(job_path: str, result_path: str) -> None:
         sc.set_face_materials(berry, calyx, 1)
 
     light = sc.OutdoorLight(scene)
+    sc.apply_overrides(scene, job.get("cycles_overrides"))  # again, now that the world exists
     cam = sc.camera_object(scene)
     probe = job.get("probe_points") or []
     setup_s = time.perf_counter() - t_start

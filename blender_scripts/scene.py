@@ -64,14 +64,17 @@ def select_device(scene, preference: str = "auto") -> dict:
 
 def configure_cycles(scene, *, width: int, height: int, samples: int, adaptive: bool = True,
                      adaptive_threshold: float = 0.02, denoise: bool = False,
-                     denoiser: str = "OPENIMAGEDENOISE", max_bounces: int = 3, diffuse_bounces: int = 2,
+                     denoiser: str = "OPENIMAGEDENOISE", denoise_prefilter: str = "ACCURATE",
+                     denoise_quality: str = "HIGH", max_bounces: int = 3, diffuse_bounces: int = 2,
                      glossy_bounces: int = 1, threads: int = 0, persistent_data: bool = True,
-                     transparent: bool = True) -> None:
+                     transparent: bool = True, overrides: dict | None = None) -> None:
     """Cycles for small, clean product shots: few bounces, no caustics, transparent film.
 
     Bounce limits matter more than anything for speed on an opaque fruit: nothing here is
     transmissive or volumetric, so those paths are switched off, and light that has bounced more
-    than twice off a red diffuse surface contributes little to an 8-bit image.
+    than twice off a red diffuse surface contributes little to an 8-bit image. ``overrides``
+    sets further ``scene.cycles`` properties by name (``render.<name>``: ``scene.render``), last;
+    benchmarks compare variants with it.
     """
     r = scene.render
     r.resolution_x, r.resolution_y, r.resolution_percentage = int(width), int(height), 100
@@ -89,6 +92,8 @@ def configure_cycles(scene, *, width: int, height: int, samples: int, adaptive: 
     c.use_denoising = bool(denoise)
     if denoise:
         c.denoiser = denoiser
+        c.denoising_prefilter = denoise_prefilter
+        c.denoising_quality = denoise_quality
     c.max_bounces = int(max_bounces)
     c.diffuse_bounces = int(diffuse_bounces)
     c.glossy_bounces = int(glossy_bounces)
@@ -105,6 +110,24 @@ def configure_cycles(scene, *, width: int, height: int, samples: int, adaptive: 
     scene.view_settings.look = "None"
     scene.view_settings.exposure = 0.0
     scene.view_settings.gamma = 1.0
+    apply_overrides(scene, overrides)
+
+
+def apply_overrides(scene, overrides: dict | None) -> None:
+    """Set render properties by name: ``x`` is ``scene.cycles.x``, ``render.x`` ``scene.render.x``,
+    ``world.x`` ``scene.world.cycles.x`` (skipped until the scene has a world)."""
+    for name, value in (overrides or {}).items():
+        if name.startswith("world."):
+            if scene.world is None:
+                continue
+            target, prop = scene.world.cycles, name[6:]
+        elif name.startswith("render."):
+            target, prop = scene.render, name[7:]
+        else:
+            target, prop = scene.cycles, name
+        if not hasattr(target, prop):
+            raise ValueError(f"no render setting {name!r}")
+        setattr(target, prop, value)
 
 
 def set_png_output(scene, color_depth: str = "16") -> None:

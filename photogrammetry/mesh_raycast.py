@@ -38,6 +38,7 @@ class Raycaster:
 
     def __init__(self, mesh: trimesh.Trimesh):
         self.mesh = mesh
+        self._texture = None  # the texture as an RGB array, converted once for all renders
         self.scene = o3d.t.geometry.RaycastingScene()
         self.scene.add_triangles(
             o3d.core.Tensor(np.ascontiguousarray(mesh.vertices, dtype=np.float32)),
@@ -87,7 +88,9 @@ class Raycaster:
         rgb = np.empty((cam.height, cam.width, 3), np.uint8)
         rgb[:] = np.asarray(background, np.uint8)
         if hit.any():
-            rgb[hit] = surface_colour(self.mesh, face[hit], bary[hit], cam)
+            if self._texture is None:
+                self._texture = texture_array(self.mesh)
+            rgb[hit] = surface_colour(self.mesh, face[hit], bary[hit], cam, texture=self._texture)
         return rgb, hit
 
 
@@ -99,13 +102,21 @@ def _in_image(points: np.ndarray, cam) -> np.ndarray:
     return (z > 0) & (uv[:, 0] >= -0.5) & (uv[:, 0] < cam.width - 0.5) & (uv[:, 1] >= -0.5) & (uv[:, 1] < cam.height - 0.5)
 
 
-def surface_colour(mesh: trimesh.Trimesh, face: np.ndarray, bary: np.ndarray, cam=None) -> np.ndarray:
+def texture_array(mesh: trimesh.Trimesh) -> np.ndarray | bool:
+    """The mesh's texture as an RGB uint8 array, or False when it has none."""
+    vis = mesh.visual
+    if isinstance(vis, trimesh.visual.TextureVisuals) and vis.uv is not None and _texture_image(vis) is not None:
+        return np.asarray(_texture_image(vis).convert("RGB"))
+    return False
+
+
+def surface_colour(mesh: trimesh.Trimesh, face: np.ndarray, bary: np.ndarray, cam=None, texture=None) -> np.ndarray:
     """uint8 RGB of surface points given as (face index, barycentrics)."""
     tri = mesh.faces[face]
     vis = mesh.visual
-    if isinstance(vis, trimesh.visual.TextureVisuals) and vis.uv is not None and _texture_image(vis) is not None:
+    img = texture_array(mesh) if texture is None else texture
+    if img is not False:
         uv = np.einsum("nk,nkj->nj", bary, vis.uv[tri])
-        img = np.asarray(_texture_image(vis).convert("RGB"))
         return sample_bilinear(img, uv_to_pixels(uv, img.shape[1], img.shape[0])).clip(0, 255).astype(np.uint8)
     if isinstance(vis, trimesh.visual.ColorVisuals) and vis.kind == "vertex":
         col = vis.vertex_colors[:, :3].astype(float)

@@ -56,33 +56,47 @@ def signed_volume_and_centroid(vertices: np.ndarray, faces: np.ndarray) -> tuple
     return total / 6.0, centroid
 
 
+def boundary_loops(faces: np.ndarray) -> list[list[int]]:
+    """The rims of the holes as simple vertex cycles, following the faces' edge direction.
+
+    Two holes touching at a vertex (common after cleaning a scan) are split there into two
+    simple loops. Raises ValueError when a rim is an open chain (inconsistent winding)."""
+    remaining: dict[int, list[int]] = {}
+    for a, b in boundary_edges(faces):
+        remaining.setdefault(int(a), []).append(int(b))
+    loops = []
+    for start in sorted(remaining):
+        while remaining.get(start):
+            path, pos, cur = [start], {start: 0}, start
+            while True:
+                targets = remaining.get(cur)
+                if not targets:
+                    raise ValueError("boundary is an open chain, not a loop")
+                nxt = targets.pop()
+                if nxt in pos:  # closed a cycle: cut it off, carry on from where it closed
+                    i = pos[nxt]
+                    loops.append(path[i:])
+                    for v in path[i + 1:]:
+                        del pos[v]
+                    path, cur = path[: i + 1], nxt
+                    if len(path) == 1:
+                        break
+                else:
+                    pos[nxt] = len(path)
+                    path.append(nxt)
+                    cur = nxt
+    return loops
+
+
 def fill_holes(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Close each boundary loop with a fan around the loop's centroid (for the centre of mass
-    only; the written mesh keeps its holes). Raises ValueError when the rims are not simple loops."""
-    rims = boundary_edges(faces)
-    nxt = {}
-    for a, b in rims:
-        if a in nxt:
-            raise ValueError("boundary is not a set of simple loops")
-        nxt[int(a)] = int(b)
+    """Close each hole with a fan around its rim's centroid (for the centre of mass only; the
+    written mesh keeps its holes). Raises ValueError when the rims are not loops."""
     verts = [np.asarray(vertices, dtype=np.float64)]
-    new_faces = [faces]
+    new_faces = [np.asarray(faces)]
     n = len(vertices)
-    seen: set[int] = set()
-    for start in sorted(nxt):
-        if start in seen:
-            continue
-        loop = [start]
-        seen.add(start)
-        while nxt.get(loop[-1], start) != start:
-            v = nxt.get(loop[-1])
-            if v is None or v in seen:
-                raise ValueError("boundary is not a set of simple loops")
-            loop.append(v)
-            seen.add(v)
-        centre = verts[0][loop].mean(axis=0)
-        verts.append(centre[None])
+    for loop in boundary_loops(faces):
         loop_arr = np.asarray(loop)
+        verts.append(verts[0][loop_arr].mean(axis=0)[None])
         # Rim edges run a->b on the existing faces; the cap uses b->a so every edge gets its twin.
         new_faces.append(np.stack([np.roll(loop_arr, -1), loop_arr, np.full(len(loop), n)], axis=1))
         n += 1

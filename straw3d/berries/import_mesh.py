@@ -89,7 +89,8 @@ def import_mesh(mesh_path, berry_id, berries_dir, top=None, tip=None, units="aut
     extent = float(np.ptp(V, axis=0).max())
     if length < 0.3 * extent:
         raise InputError(mesh_path, f"top and tip are only {length * 1000:.1f} mm apart on a berry "
-                         f"{extent * 1000:.1f} mm across: check the key points", field="tip" if tip is not None else "top")
+                         f"{extent * 1000:.1f} mm across: check the key points",
+                         field="tip" if tip is not None else "top")
 
     calyx_centroid = region_centroid(V, F, calyx_idx) if len(calyx_idx) else None
     x_ref, yaw_method = frame.yaw_reference(V, top_pt - tip_pt, com, calyx_centroid, length)

@@ -79,7 +79,10 @@ def ray_hits(origin, direction, vertices: np.ndarray, faces: np.ndarray) -> np.n
     v = (qvec @ d) * inv
     t = np.einsum("ij,ij->i", e2, qvec) * inv
     hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 1e-9)
-    return np.sort(t[hit])
+    t = np.sort(t[hit])
+    # A ray through a shared edge or vertex hits each face there: count the crossing once.
+    keep = np.concatenate([[True], np.diff(t) > 1e-9 * (1.0 + t[1:])]) if len(t) else np.zeros(0, bool)
+    return t[keep]
 
 
 def face_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:

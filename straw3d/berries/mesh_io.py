@@ -53,6 +53,17 @@ def _obj_texture_file(path: Path) -> Path | None:
     return maps[0] if len(maps) == 1 else None
 
 
+def _ply_texture_file(path: Path) -> Path | None:
+    """The ``comment TextureFile <name>`` of a PLY header (the convention of MeshLab and others)."""
+    with open(path, "rb") as f:
+        header = f.read(65536).split(b"end_header", 1)[0].decode("latin-1")
+    for line in header.splitlines():
+        parts = line.split(maxsplit=2)
+        if len(parts) == 3 and parts[0] == "comment" and parts[1] == "TextureFile":
+            return path.parent / parts[2].strip()
+    return None
+
+
 def load_scan(path) -> Scan:
     """Load a textured scan, keeping its face order. Raises InputError naming the file."""
     import trimesh
@@ -81,13 +92,20 @@ def load_scan(path) -> Scan:
         raise InputError(path, "mesh has no texture coordinates (UVs): a textured scan is needed so that "
                          "the renderer can colour it and the calyx can be found")
     image = _texture_image(getattr(visual, "material", None))
+    suffix = path.suffix.lower()
+    texture_file = None
+    if suffix == ".obj":
+        texture_file = _obj_texture_file(path)
+    elif suffix == ".ply":
+        texture_file = _ply_texture_file(path)
+        if texture_file is None or not texture_file.is_file():
+            image = None  # trimesh substitutes a 2x2 grey placeholder for a PLY without a texture
     if image is None:
-        raise InputError(path, "mesh has no texture image (check the .mtl's map_Kd and that the image "
-                         "file is beside it)")
+        raise InputError(path, "mesh has no texture image (check the .mtl's map_Kd, or the PLY's "
+                         "'comment TextureFile', and that the image file is beside it)")
     vertices = np.asarray(loaded.vertices, dtype=np.float64)
     if not np.all(np.isfinite(vertices)):
         raise InputError(path, "mesh has non-finite vertex coordinates")
-    texture_file = _obj_texture_file(path) if path.suffix.lower() == ".obj" else None
     return Scan(path=path, vertices=vertices, faces=np.asarray(loaded.faces, dtype=np.int64),
                 uv=np.asarray(uv, dtype=np.float64), image=image, texture_file=texture_file)
 

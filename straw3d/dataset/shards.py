@@ -169,6 +169,14 @@ def iter_records(path) -> Iterator[tuple[str, dict[str, bytes]]]:
         yield key, members
 
 
+def read_shard_info(path, berry_id: str = "") -> ShardInfo:
+    """The :class:`ShardInfo` of an existing shard (keys and sha256 read back from the file), so an
+    incremental run can index shards it did not write in this process."""
+    path = Path(path)
+    keys = [key for key, _ in iter_records(path)]
+    return ShardInfo(path.name, path, sha256_file(path), len(keys), keys, berry_id)
+
+
 def iter_shard(path) -> Iterator[Sample]:
     """The samples of a shard, decoded (plain tarfile + PNG/JSON/npy; nothing is unpickled)."""
     for key, members in iter_records(path):

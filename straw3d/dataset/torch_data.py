@@ -199,7 +199,7 @@ class ShardStream(IterableDataset):
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
 
-    def _raw(self, rng) -> Iterator[Sample]:
+    def _raw(self) -> Iterator[Sample]:
         info = get_worker_info()
         wid, nw = (info.id, info.num_workers) if info else (0, 1)
         paths = list(self.paths)
@@ -224,11 +224,11 @@ class ShardStream(IterableDataset):
         rng = np.random.default_rng(derive_seed(self.seed, "buffer", self.epoch, wid))
         enc = lambda s: encode_sample(s, self.input_size, self.heatmap_size, self.sigma)  # noqa: E731
         if not self.shuffle or self.buffer <= 1:
-            for s in self._raw(rng):
+            for s in self._raw():
                 yield enc(s)
             return
         buf: list[Sample] = []
-        for s in self._raw(rng):
+        for s in self._raw():
             if len(buf) < self.buffer:
                 buf.append(s)
                 continue

@@ -13,7 +13,7 @@ A config file describes one dataset completely (configs/straw3d.yaml)::
       workers: 2                # berries in flight at once
       retries: 1                # a failed berry is tried 1 + retries times
       timeout_s: 3600           # wall-clock limit of one berry's job
-      synthetic: {n: 127, seed: 0}   # optional: generate procedural berries into `berries`
+      synthetic: {n: 127, seed: 0}   # optional: procedural berries generated into `berries`
       reconstruct: {}           # optional: keyword options for photogrammetry add_berry
       card: {contact_sheets: 4} # how many contact sheets the dataset card shows
 
@@ -38,10 +38,12 @@ EXECUTORS = ("local", "ray")
 
 @dataclass
 class SyntheticConfig:
-    """``n`` procedural berries generated with ``seed`` (straw3d.berries.synth)."""
+    """``n`` procedural berries generated with ``seed`` (straw3d.berries.synth.synth_berries)."""
 
     n: int = 127
     seed: int = 0
+    faces: int = 4000
+    texture_px: int = 512
 
 
 @dataclass
@@ -105,8 +107,9 @@ class BuildConfig:
             build["contact_sheets"] = card["contact_sheets"]
         synth = build.get("synthetic")
         if synth is not None:
-            if not isinstance(synth, dict) or set(synth) - {"n", "seed"}:
-                raise InputError(source, f"expected {{n: N, seed: S}}, got {synth!r}", field="build.synthetic")
+            if not isinstance(synth, dict) or set(synth) - {"n", "seed", "faces", "texture_px"}:
+                raise InputError(source, f"expected {{n: N, seed: S, faces: F, texture_px: P}}, got {synth!r}",
+                                 field="build.synthetic")
             build["synthetic"] = SyntheticConfig(**synth)
         for key in ("berries", "out", "photos"):
             if build.get(key) is not None:
@@ -139,6 +142,8 @@ class BuildConfig:
         if self.synthetic is not None:
             check_int("synthetic.n", self.synthetic.n, 1, 100000)
             check_int("synthetic.seed", self.synthetic.seed, 0, 2**63 - 1)
+            check_int("synthetic.faces", self.synthetic.faces, 300, 200000)
+            check_int("synthetic.texture_px", self.synthetic.texture_px, 64, 8192)
         if self.photos is not None and not self.photos.is_dir():
             raise InputError(self.photos, "photos folder does not exist (expected one sub-folder of photos per berry)",
                              field="build.photos")

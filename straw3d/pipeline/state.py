@@ -13,7 +13,6 @@ import contextlib
 import fcntl
 import json
 import os
-import re
 import shutil
 import time
 from dataclasses import asdict, dataclass, field
@@ -21,7 +20,7 @@ from pathlib import Path
 
 from straw3d import atomic
 from straw3d.errors import Straw3DError
-from straw3d.pipeline.fingerprint import file_sha256
+from straw3d.dataset.shards import ShardInfo, berry_shard_re, sha256_file
 
 STATE_DIR = "state"
 SHARDS_DIR = "shards"
@@ -35,8 +34,15 @@ class BerryRecord:
     input_hash: str
     shards: dict[str, str]  # shard file name -> sha256 (hex)
     n_samples: int
-    shard_infos: list[dict] = field(default_factory=list)  # the dataset writer's ShardInfo, as data
+    shard_infos: list[dict] = field(default_factory=list)  # ShardInfo.to_dict(), path relative to shards/
     written_at: str = ""
+    device: str = ""  # what rendered it (CPU, OPTIX, ...): "auto" may resolve differently per machine
+
+
+def shard_infos(dataset_dir, record: BerryRecord) -> list[ShardInfo]:
+    """The record's shards as the dataset writer's ShardInfo, at their place in ``shards/``."""
+    shards = Path(dataset_dir) / SHARDS_DIR
+    return [ShardInfo.from_dict(dict(d, path=str(shards / d["name"]))) for d in record.shard_infos]
 
 
 def record_path(dataset_dir, berry_id: str) -> Path:
@@ -59,16 +65,16 @@ def is_current(dataset_dir, record: BerryRecord | None, input_hash: str, check_s
     shards = Path(dataset_dir) / SHARDS_DIR
     for name, sha in record.shards.items():
         p = shards / name
-        if not p.is_file() or (check_sha and file_sha256(p) != sha):
+        if not p.is_file() or (check_sha and sha256_file(p) != sha):
             return False
     return True
 
 
 def berry_shard_files(dataset_dir, berry_id: str) -> list[Path]:
     """Shards in ``shards/`` that belong to ``berry_id`` (``<id>-NNNNNN.tar``, not ``<id>-x-...``)."""
-    pattern = re.compile(re.escape(berry_id) + r"-\d{6}\.tar")
+    pattern = berry_shard_re(berry_id)
     d = Path(dataset_dir) / SHARDS_DIR
-    return sorted(p for p in d.glob("*.tar") if pattern.fullmatch(p.name)) if d.is_dir() else []
+    return sorted(p for p in d.glob("*.tar") if pattern.match(p.name)) if d.is_dir() else []
 
 
 def staging_dir(dataset_dir, berry_id: str, attempt: int) -> Path:
@@ -76,7 +82,8 @@ def staging_dir(dataset_dir, berry_id: str, attempt: int) -> Path:
     return Path(dataset_dir) / STAGING_DIR / f"{berry_id}.{os.getpid()}.{attempt}.{time.time_ns()}"
 
 
-def commit_berry(dataset_dir, berry_id: str, staged: Path, input_hash: str, shard_infos: list[dict]) -> BerryRecord:
+def commit_berry(dataset_dir, berry_id: str, staged: Path, input_hash: str, shard_infos: list[dict],
+                 device: str = "") -> BerryRecord:
     """Move the staged shards of one berry into ``shards/`` and record them.
 
     Order matters for crash safety: the old record goes first (so a crash leaves the berry
@@ -87,17 +94,20 @@ def commit_berry(dataset_dir, berry_id: str, staged: Path, input_hash: str, shar
     staged_files = sorted(Path(staged).glob("*.tar"))
     if not staged_files:
         raise Straw3DError(f"berry '{berry_id}': the render job wrote no shards into {staged}")
+    digests = {f.name: sha256_file(f) for f in staged_files}
+    if digests != {d["name"]: d["sha256"] for d in shard_infos}:
+        raise Straw3DError(f"berry '{berry_id}': the staged shards in {staged} differ from those the job reported")
+    infos = [dict(d, path=d["name"]) for d in shard_infos]  # relative: the dataset folder may move
     record_path(dataset_dir, berry_id).unlink(missing_ok=True)
     for old in berry_shard_files(dataset_dir, berry_id):
         old.unlink()
     shards_dir = dataset_dir / SHARDS_DIR
     shards_dir.mkdir(parents=True, exist_ok=True)
-    digests = {}
     for f in staged_files:
-        digests[f.name] = file_sha256(f)
         os.replace(f, shards_dir / f.name)
-    n = sum(int(i.get("n_samples", 0)) for i in shard_infos)
-    rec = BerryRecord(berry_id, input_hash, digests, n, shard_infos, time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+    n = sum(int(i["n_samples"]) for i in infos)
+    rec = BerryRecord(berry_id, input_hash, digests, n, infos, time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+                      str(device or ""))
     atomic.write_json(record_path(dataset_dir, berry_id), asdict(rec))
     shutil.rmtree(staged, ignore_errors=True)
     return rec

@@ -17,6 +17,8 @@ from straw3d.geometry.camera import Rig
 
 DEVICES = ("auto", "cpu", "gpu")
 DENOISERS = ("OPENIMAGEDENOISE", "OPTIX")
+DENOISE_PREFILTERS = ("NONE", "FAST", "ACCURATE")
+DENOISE_QUALITIES = ("FAST", "BALANCED", "HIGH")
 MATERIALS = ("principled", "diffuse")
 
 
@@ -80,8 +82,12 @@ class RenderConfig:
     max_bounces: int = 3
     diffuse_bounces: int = 2
     glossy_bounces: int = 1
-    denoise: bool = False
+    denoise: bool = True
     denoiser: str = "OPENIMAGEDENOISE"
+    # OIDN's albedo/normal prefilter runs the network twice more per view; at 256 px the fast
+    # network without prefilter keeps PSNR >= 35 dB at a fraction of the cost (render.md).
+    denoise_prefilter: str = "NONE"
+    denoise_quality: str = "FAST"
     adaptive: bool = True
     adaptive_threshold: float = 0.02
     material: str = "principled"
@@ -175,6 +181,10 @@ class RenderConfig:
             bad("device", f"expected one of {DEVICES}, got {self.device!r}")
         if self.denoiser not in DENOISERS:
             bad("denoiser", f"expected one of {DENOISERS}, got {self.denoiser!r}")
+        if self.denoise_prefilter not in DENOISE_PREFILTERS:
+            bad("denoise_prefilter", f"expected one of {DENOISE_PREFILTERS}, got {self.denoise_prefilter!r}")
+        if self.denoise_quality not in DENOISE_QUALITIES:
+            bad("denoise_quality", f"expected one of {DENOISE_QUALITIES}, got {self.denoise_quality!r}")
         if self.material not in MATERIALS:
             bad("material", f"expected one of {MATERIALS}, got {self.material!r}")
         bg = self.background

@@ -49,15 +49,15 @@ def run_blender_script(module: str, job: dict, timeout_s: float | None = None, t
             deadline = None if timeout_s is None else time.monotonic() + timeout_s
             try:
                 while True:
+                    remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
+                    step = remaining if not poll else min(poll_interval_s, remaining or poll_interval_s)
                     try:
-                        proc.wait(timeout=poll_interval_s if poll else None)
+                        proc.wait(timeout=step)
                         break
                     except subprocess.TimeoutExpired:
-                        if deadline is not None and time.monotonic() > deadline:
+                        if deadline is not None and time.monotonic() >= deadline:
                             raise
                         poll()
-                    if deadline is not None and time.monotonic() > deadline:
-                        raise subprocess.TimeoutExpired(module, timeout_s)
                 failed = proc.returncode != 0 and f"exit code {proc.returncode}"
             except subprocess.TimeoutExpired:
                 failed = f"timed out after {timeout_s:.0f} s"

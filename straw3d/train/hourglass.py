@@ -18,6 +18,8 @@ import torch
 from torch import nn
 from torch.nn import functional as F
 
+HEAD_BIAS_INIT = -4.6
+
 
 class Residual(nn.Module):
     """Pre-activation bottleneck residual module (Newell et al., Fig. 4 left)."""
@@ -67,6 +69,11 @@ class StackedHourglass(nn.Module):
             for _ in range(n_stacks)
         )
         self.heads = nn.ModuleList(nn.Conv2d(c, n_keypoints, 1) for _ in range(n_stacks))
+        for head in self.heads:
+            # Start every heatmap near the background value (sigmoid(-4.6) = 0.01) instead of 0.5:
+            # a Gaussian covers ~1 % of the map, so otherwise the first epochs only learn "zero
+            # everywhere" (the prior-probability bias of Lin et al., focal loss, 2017; not in the paper).
+            nn.init.constant_(head.bias, HEAD_BIAS_INIT)
         self.merge_features = nn.ModuleList(nn.Conv2d(c, c, 1) for _ in range(n_stacks - 1))
         self.merge_heatmaps = nn.ModuleList(nn.Conv2d(n_keypoints, c, 1) for _ in range(n_stacks - 1))
 

@@ -38,7 +38,12 @@ def vgg16_features(width: float = 1.0) -> nn.Sequential:
             layers.append(nn.MaxPool2d(2, 2))
         else:
             cout = max(int(round(v * width)), 4)
-            layers += [nn.Conv2d(cin, cout, 3, padding=1), nn.ReLU(inplace=True)]
+            conv = nn.Conv2d(cin, cout, 3, padding=1)
+            # torchvision's VGG initialisation: PyTorch's default conv init shrinks the signal
+            # through 13 un-normalised layers and a randomly initialised VGG16 then barely trains.
+            nn.init.kaiming_normal_(conv.weight, mode="fan_out", nonlinearity="relu")
+            nn.init.zeros_(conv.bias)
+            layers += [conv, nn.ReLU(inplace=True)]
             cin = cout
     return nn.Sequential(*layers)
 

@@ -1,0 +1,172 @@
+"""Fruit masks from photos on a plain backdrop (OpenCV): the berry, without its picks.
+
+Per photo: model the backdrop as a smooth brightness field fitted to the image border (real
+backdrops are lit unevenly), threshold the colour distance from it (Otsu, with a floor), fill
+holes, then remove the picks by a morphological opening sized to the fruit (a pick is a few %
+of the fruit's width, so it vanishes while the fruit survives), keep the largest component, and
+grow it back onto the original outline so the fruit's edge is not eroded.
+
+Manual masks win: ``PHOTOS_DIR/masks/<photo stem>.png`` or ``<photo name>.png`` (255 = fruit).
+Masks are written for COLMAP as ``<photo name>.png`` (``ImageReaderOptions.mask_path``: features
+are only extracted where the mask is non-zero).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from straw3d.errors import BerryError, InputError
+
+BACKGROUND_CHOICES = ("white", "black", "auto")
+MIN_FRUIT_FRACTION = 0.002  # of the image: below this there is no berry in the photo
+MAX_FRUIT_FRACTION = 0.8  # above: the backdrop was not found (wrong --background?)
+
+
+def _border(img: np.ndarray, frac: float = 0.04) -> np.ndarray:
+    h, w = img.shape[:2]
+    b = max(2, int(round(frac * min(h, w))))
+    m = np.zeros((h, w), bool)
+    m[:b], m[-b:], m[:, :b], m[:, -b:] = True, True, True, True
+    return m
+
+
+def detect_background(rgb: np.ndarray) -> str:
+    """'white' or 'black' from the median brightness of the image border."""
+    grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+    return "white" if float(np.median(grey[_border(rgb)])) > 127 else "black"
+
+
+def backdrop_model(rgb: np.ndarray, border_mask: np.ndarray) -> np.ndarray:
+    """Per-channel quadratic in (x, y) fitted to the border pixels: the backdrop everywhere."""
+    h, w = rgb.shape[:2]
+    yy, xx = np.mgrid[0:h, 0:w]
+    x, y = xx / w - 0.5, yy / h - 0.5
+    A = np.stack([np.ones_like(x), x, y, x * x, y * y, x * y], axis=-1)
+    sel = border_mask
+    # Picks and fruit can reach the border: a robust first pass drops outliers from the fit.
+    out = np.empty(rgb.shape, np.float32)
+    for ch in range(3):
+        v = rgb[..., ch].astype(np.float64)
+        keep = sel.copy()
+        for _ in range(2):
+            coef, *_ = np.linalg.lstsq(A[keep], v[keep], rcond=None)
+            model = A @ coef
+            resid = np.abs(v - model)
+            thr = max(6.0, 3.0 * float(np.median(resid[keep])) * 1.4826)
+            keep = sel & (resid < thr)
+        out[..., ch] = model
+    return out
+
+
+def _disc(r: int) -> np.ndarray:
+    r = max(1, int(r))
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+
+
+def fill_holes(mask: np.ndarray) -> np.ndarray:
+    cnts, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    out = np.zeros_like(mask)
+    cv2.drawContours(out, cnts, -1, 255, thickness=cv2.FILLED)
+    return out
+
+
+def largest_component(mask: np.ndarray) -> np.ndarray:
+    n, labels, stats, _ = cv2.connectedComponentsWithStats((mask > 0).astype(np.uint8), connectivity=8)
+    if n <= 1:
+        return np.zeros_like(mask)
+    k = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    return np.where(labels == k, 255, 0).astype(np.uint8)
+
+
+def segment(rgb: np.ndarray, background: str = "auto", pick_fraction: float = 0.12) -> np.ndarray:
+    """uint8 mask (255 = fruit) of one RGB photo on a plain backdrop, picks removed.
+
+    ``pick_fraction``: the opening's diameter as a fraction of the fruit's equivalent diameter;
+    picks thinner than that are cut off.
+    """
+    if background not in BACKGROUND_CHOICES:
+        raise ValueError(f"background must be one of {BACKGROUND_CHOICES}, got {background!r}")
+    if background == "auto":
+        background = detect_background(rgb)
+    border = _border(rgb)
+    bg = backdrop_model(rgb, border)
+    diff = np.abs(rgb.astype(np.float32) - bg).max(axis=-1)
+    diff8 = np.clip(diff, 0, 255).astype(np.uint8)
+    diff8 = cv2.GaussianBlur(diff8, (5, 5), 0)
+    otsu, _ = cv2.threshold(diff8, 0, 255, cv2.THRESH_BINARY + cv2.THRESH_OTSU)
+    # The floor keeps sensor noise and JPEG ringing on the backdrop out when the fruit is small.
+    noise = float(np.median(np.abs(diff[border] - np.median(diff[border])))) * 1.4826
+    thr = max(float(otsu) * 0.6, 12.0, 6.0 * noise)
+    raw = np.where(diff8 > thr, 255, 0).astype(np.uint8)
+    raw = cv2.morphologyEx(raw, cv2.MORPH_CLOSE, _disc(2))
+    raw = fill_holes(largest_component(raw) if raw.any() else raw)
+    area = int((raw > 0).sum())
+    if area == 0:
+        return raw
+    k = max(1, int(round(pick_fraction * np.sqrt(4.0 * area / np.pi) / 2.0)))
+    body = largest_component(cv2.morphologyEx(raw, cv2.MORPH_OPEN, _disc(k)))
+    # Grow back onto the raw outline: the opening rounds the fruit's corners; only a stub of a
+    # pick (about k/2 long) comes back with them.
+    grown = cv2.dilate(body, _disc(max(1, k // 2)))
+    return fill_holes(largest_component(cv2.bitwise_and(raw, grown)))
+
+
+def read_rgb(path) -> np.ndarray:
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise InputError(path, "cannot read this photo; re-copy it from the camera or remove it")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def manual_mask_path(photo: Path) -> Path | None:
+    d = photo.parent / "masks"
+    for cand in (d / (photo.stem + ".png"), d / (photo.name + ".png")):
+        if cand.is_file():
+            return cand
+    return None
+
+
+def compute_masks(photos: list[Path], out_dir, background: str = "auto", berry_id: str = "?") -> dict:
+    """Write ``out_dir/<photo name>.png`` for every photo; returns per-photo stats.
+
+    Raises :class:`BerryError` when the photos show no berry (or the backdrop is not plain).
+    """
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stats, empty, full = {}, [], []
+    chosen = None
+    for p in photos:
+        manual = manual_mask_path(p)
+        if manual is not None:
+            m = cv2.imread(str(manual), cv2.IMREAD_GRAYSCALE)
+            if m is None:
+                raise InputError(manual, "cannot read this manual mask (expected an 8-bit PNG, 255 = fruit)")
+            m = np.where(m > 127, 255, 0).astype(np.uint8)
+            source = "manual"
+        else:
+            rgb = read_rgb(p)
+            bgk = background if background != "auto" else detect_background(rgb)
+            chosen = chosen or bgk
+            m = segment(rgb, bgk)
+            source = f"auto:{bgk}"
+        frac = float((m > 0).mean())
+        if frac < MIN_FRUIT_FRACTION:
+            empty.append(p.name)
+        elif frac > MAX_FRUIT_FRACTION:
+            full.append(p.name)
+        cv2.imwrite(str(out_dir / (p.name + ".png")), m)
+        stats[p.name] = {"source": source, "fruit_fraction": frac}
+    n = len(photos)
+    if len(empty) > 0.3 * n:
+        raise BerryError(berry_id, f"no berry found in {len(empty)} of {n} photos (e.g. {photos[0].parent / empty[0]}): "
+                         f"expected a berry on a plain {background if background != 'auto' else 'white or black'} "
+                         f"backdrop; check the folder, or give masks in {photos[0].parent / 'masks'}/")
+    if len(full) > 0.3 * n:
+        raise BerryError(berry_id, f"the backdrop was not separated in {len(full)} of {n} photos (e.g. "
+                         f"{photos[0].parent / full[0]}: {100 * stats[full[0]]['fruit_fraction']:.0f}% of it "
+                         f"is 'fruit'); pass --background white|black to match the backdrop, or give masks in "
+                         f"{photos[0].parent / 'masks'}/")
+    return {"photos": stats, "background": chosen or "manual", "empty": empty, "full": full}

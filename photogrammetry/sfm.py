@@ -1,0 +1,233 @@
+"""Structure from motion with pycolmap on the CPU: SIFT in the fruit masks, matching, incremental
+mapping; the largest model becomes a list of :class:`photogrammetry.cameras.Camera`.
+
+Two conventions meet here. COLMAP puts pixel centres at +0.5 (the top-left pixel's corner is
+(0, 0)); Straw3D puts them at integer coordinates, so principal points differ by 0.5 px each way
+and are converted in :func:`_colmap_cx` / :func:`cameras_from_reconstruction`. COLMAP's
+SIMPLE_RADIAL distortion ``(1 + k r^2)`` is OpenCV's ``k1``: photos are undistorted with it when
+it is large enough to matter, so everything downstream sees pinhole cameras.
+
+Seeds: ``pycolmap.set_random_seed`` and the mapper's ``random_seed`` (RANSAC sampling), so the
+same photos give the same model on the same machine and thread count.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from photogrammetry.cameras import Camera
+from photogrammetry.photos import PhotoSet
+from straw3d.errors import BerryError
+
+log = logging.getLogger(__name__)
+
+MIN_REGISTERED_FRACTION = 0.70
+EXHAUSTIVE_MAX_PHOTOS = 100
+# Below this |k| the radial term moves a pixel at the image corner by less than ~0.1 px.
+UNDISTORT_MIN_SHIFT_PX = 0.1
+
+
+@dataclass
+class SfmOptions:
+    seed: int = 0
+    num_threads: int = -1
+    max_num_features: int = 8192
+    max_image_size: int = 2048
+    # A berry fills a fraction of the frame and its achenes are low-contrast: COLMAP's default
+    # peak threshold (0.0067) leaves a few hundred features on it, too few across 15-25 deg turns.
+    peak_threshold: float = 0.002
+    camera_model: str = "SIMPLE_RADIAL"
+    min_registered_fraction: float = MIN_REGISTERED_FRACTION
+    # Rendered and real berries give few matches per pair once masked; COLMAP's defaults (100
+    # inliers to start, 15 matches per pair) were tuned for buildings.
+    init_min_num_inliers: int = 50
+    min_num_matches: int = 15
+    guided_matching: bool = True
+    abs_pose_min_num_inliers: int = 15
+    # DSP-SIFT and affine shapes match better across the large viewpoint changes of a turntable.
+    domain_size_pooling: bool = False
+    estimate_affine_shape: bool = False
+    # A 45 mm lens sees the berry through a ~22 deg field of view: estimating the focal length
+    # per image during mapping is ill-conditioned there, and with it free no third photo
+    # registered (measured: 2/28). Map with the EXIF intrinsics fixed, then refine focal length
+    # and distortion once in a final bundle adjustment over all photos.
+    refine_intrinsics_during_mapping: bool = False
+    refine_intrinsics_at_end: bool = False  # measured on the rig: f drifted 23 %, k to -2.8
+
+
+@dataclass
+class SfmResult:
+    cameras: list[Camera]  # registered photos only, in photo order; world = the SfM frame (no scale)
+    registered: list[str]
+    unregistered: list[str]
+    points: np.ndarray  # (N, 3) sparse points, SfM frame
+    point_colors: np.ndarray  # (N, 3) uint8
+    mean_reproj_error_px: float
+    num_models: int
+    distortion_k: float
+    timings: dict = field(default_factory=dict)
+    model_dir: Path | None = None
+
+    def summary(self) -> dict:
+        return {"registered": len(self.registered), "photos": len(self.registered) + len(self.unregistered),
+                "unregistered": self.unregistered, "points": int(len(self.points)),
+                "mean_reprojection_error_px": float(self.mean_reproj_error_px), "models": self.num_models,
+                "distortion_k": float(self.distortion_k), "timings_s": self.timings}
+
+
+def _colmap_cx(c_straw3d: float) -> float:
+    return c_straw3d + 0.5
+
+
+def cameras_from_reconstruction(rec) -> tuple[list[Camera], float]:
+    """Pinhole cameras (Straw3D convention) of every registered image, sorted by name, and the
+    shared radial coefficient k (0 for pinhole models)."""
+    out, ks = [], []
+    for image_id in rec.reg_image_ids():
+        im = rec.image(image_id)
+        cam = rec.camera(im.camera_id)
+        pose = im.cam_from_world()
+        K = np.array(cam.calibration_matrix(), dtype=float)
+        K[0, 2] -= 0.5
+        K[1, 2] -= 0.5
+        if cam.model_name in ("SIMPLE_RADIAL", "RADIAL"):
+            ks.append(float(cam.params[3]))
+        out.append(Camera(K=K, R=np.array(pose.rotation.matrix()), t=np.array(pose.translation),
+                          width=cam.width, height=cam.height, name=im.name))
+    out.sort(key=lambda c: c.name)
+    return out, (float(np.mean(ks)) if ks else 0.0)
+
+
+def run_sfm(photos: PhotoSet, mask_dir, work_dir, berry_id: str, options: SfmOptions | None = None) -> SfmResult:
+    """Reconstruct the cameras of a berry's photos. Raises :class:`BerryError` when fewer than
+    ``min_registered_fraction`` of the photos register."""
+    import pycolmap
+
+    opt = options or SfmOptions()
+    work = Path(work_dir)
+    work.mkdir(parents=True, exist_ok=True)
+    db = work / "database.db"
+    if db.exists():
+        db.unlink()
+    pycolmap.set_random_seed(int(opt.seed))
+    timings = {}
+    t = time.perf_counter()
+
+    reader = pycolmap.ImageReaderOptions()
+    reader.camera_model = opt.camera_model
+    reader.mask_path = str(mask_dir)
+    f = photos.focal_px
+    cx, cy = _colmap_cx((photos.width - 1) / 2.0), _colmap_cx((photos.height - 1) / 2.0)
+    reader.camera_params = f"{f},{cx},{cy}" + (",0" if opt.camera_model == "SIMPLE_RADIAL" else "")
+    extract = pycolmap.FeatureExtractionOptions()
+    extract.num_threads = opt.num_threads
+    extract.max_image_size = opt.max_image_size
+    extract.sift.max_num_features = opt.max_num_features
+    extract.sift.peak_threshold = opt.peak_threshold
+    extract.sift.domain_size_pooling = opt.domain_size_pooling
+    extract.sift.estimate_affine_shape = opt.estimate_affine_shape
+    pycolmap.extract_features(db, photos.root, image_names=photos.names, camera_mode=pycolmap.CameraMode.SINGLE,
+                              reader_options=reader, extraction_options=extract, device=pycolmap.Device.cpu)
+    timings["features"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    match = pycolmap.FeatureMatchingOptions()
+    match.num_threads = opt.num_threads
+    match.guided_matching = opt.guided_matching
+    if len(photos.names) <= EXHAUSTIVE_MAX_PHOTOS:
+        pycolmap.match_exhaustive(db, matching_options=match, device=pycolmap.Device.cpu)
+        timings["matcher"] = "exhaustive"
+    else:
+        # Turntable photos are taken in order around the berry: neighbours in name order overlap.
+        pairing = pycolmap.SequentialPairingOptions()
+        pairing.overlap = 20
+        pairing.quadratic_overlap = True
+        pycolmap.match_sequential(db, matching_options=match, pairing_options=pairing, device=pycolmap.Device.cpu)
+        timings["matcher"] = "sequential"
+    timings["matching"] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    pipe = pycolmap.IncrementalPipelineOptions()
+    pipe.num_threads = opt.num_threads
+    pipe.random_seed = int(opt.seed)
+    pipe.min_num_matches = opt.min_num_matches
+    pipe.mapper.init_min_num_inliers = opt.init_min_num_inliers
+    pipe.mapper.random_seed = int(opt.seed)
+    pipe.mapper.abs_pose_min_num_inliers = opt.abs_pose_min_num_inliers
+    free = opt.refine_intrinsics_during_mapping
+    pipe.mapper.abs_pose_refine_focal_length = free
+    pipe.mapper.abs_pose_refine_extra_params = free
+    pipe.ba_refine_focal_length = free
+    pipe.ba_refine_extra_params = free
+    sparse = work / "sparse"
+    sparse.mkdir(exist_ok=True)
+    models = pycolmap.incremental_mapping(db, photos.root, sparse, options=pipe)
+    timings["mapping"] = time.perf_counter() - t
+
+    n = len(photos.names)
+    if not models:
+        raise BerryError(berry_id, f"0 of {n} photos registered: structure from motion found no model. Likely "
+                         f"cause: too few features matched on the fruit (blurred or weakly textured photos, masks "
+                         f"that miss the berry, or too little overlap between neighbouring photos: use ~80 photos, "
+                         f"a turn of at most ~15 degrees between them)")
+    best_id = max(models, key=lambda k: models[k].num_reg_images())
+    rec = models[best_id]
+    if opt.refine_intrinsics_at_end and not opt.refine_intrinsics_during_mapping:
+        t = time.perf_counter()
+        ba = pycolmap.BundleAdjustmentOptions()
+        ba.refine_focal_length = True
+        ba.refine_extra_params = opt.camera_model != "SIMPLE_PINHOLE"
+        ba.refine_principal_point = False
+        ba.print_summary = False
+        pycolmap.bundle_adjustment(rec, ba)
+        timings["final_ba"] = time.perf_counter() - t
+    cams, k = cameras_from_reconstruction(rec)
+    registered = [c.name for c in cams]
+    unregistered = [nm for nm in photos.names if nm not in set(registered)]
+    if len(registered) < opt.min_registered_fraction * n:
+        cause = ("the photos fell into several separate models (too little overlap between some neighbouring views)"
+                 if len(models) > 1 else
+                 "too few matches on the unregistered photos (blur, glare, masks missing the berry, or large turns "
+                 "between photos)")
+        raise BerryError(berry_id, f"only {len(registered)} of {n} photos registered "
+                         f"({100 * len(registered) / n:.0f}% < {100 * opt.min_registered_fraction:.0f}%), "
+                         f"in the largest of {len(models)} model(s); likely cause: {cause}. "
+                         f"Unregistered: {', '.join(unregistered[:8])}{' ...' if len(unregistered) > 8 else ''}")
+    pts = np.array([p.xyz for p in rec.points3D.values()], dtype=float).reshape(-1, 3)
+    cols = np.array([p.color for p in rec.points3D.values()], dtype=np.uint8).reshape(-1, 3)
+    model_dir = work / "model"
+    model_dir.mkdir(exist_ok=True)
+    rec.write(model_dir)
+    res = SfmResult(cameras=cams, registered=registered, unregistered=unregistered, points=pts, point_colors=cols,
+                    mean_reproj_error_px=float(rec.compute_mean_reprojection_error()), num_models=len(models),
+                    distortion_k=k, timings=timings, model_dir=model_dir)
+    log.info("berry %s: %d/%d photos registered, %d points, %.2f px mean reprojection error",
+             berry_id, len(registered), n, len(pts), res.mean_reproj_error_px)
+    return res
+
+
+def distortion_shift_px(k: float, cam: Camera) -> float:
+    """How far SIMPLE_RADIAL's k moves the image corner, in pixels."""
+    f = cam.K[0, 0]
+    r2 = ((cam.width / 2.0) ** 2 + (cam.height / 2.0) ** 2) / f**2
+    return abs(k) * r2 * np.sqrt(r2) * f
+
+
+def undistort(images: list[np.ndarray], masks: list[np.ndarray], cams: list[Camera], k: float):
+    """Remove SIMPLE_RADIAL distortion (OpenCV k1 = k) so the cameras are exact pinholes."""
+    import cv2
+
+    if not cams or distortion_shift_px(k, cams[0]) < UNDISTORT_MIN_SHIFT_PX:
+        return images, masks
+    out_i, out_m = [], []
+    dist = np.array([k, 0.0, 0.0, 0.0])
+    for img, m, c in zip(images, masks, cams):
+        out_i.append(cv2.undistort(img, c.K, dist))
+        mu = cv2.undistort(m, c.K, dist)
+        out_m.append(np.where(mu > 127, 255, 0).astype(np.uint8))
+    return out_i, out_m

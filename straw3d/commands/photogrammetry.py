@@ -1,0 +1,104 @@
+"""Commands of the photogrammetry stage: ``capture`` (the virtual rig) and ``add-berry``."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def _size(text: str) -> tuple[int, int]:
+    w, sep, h = text.lower().partition("x")
+    try:
+        size = (int(w), int(h))
+    except ValueError:
+        size = None
+    if not sep or size is None or min(size) <= 0:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT, e.g. 1024x768, got {text!r}")
+    return size
+
+
+def _floats(text: str) -> tuple[float, ...]:
+    try:
+        return tuple(float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
+
+
+def register(subparsers) -> None:
+    c = subparsers.add_parser(
+        "capture", help="render a virtual turntable photo session of a mesh (photos + ground truth)",
+        description="Photograph MESH with the virtual rig (45 mm on Four Thirds at ~30 cm, turntable views at "
+                    "two or three heights, berry on two picks, sunlit): JPEGs with EXIF, plus "
+                    "ground_truth/cameras.json (K, R, t, OpenCV) and the true mesh.")
+    c.add_argument("mesh", help="textured mesh in metres (e.g. samples/ycb_012_strawberry/textured.obj)")
+    c.add_argument("--out", required=True, help="photo folder to create")
+    c.add_argument("--views", type=int, default=80)
+    c.add_argument("--size", type=_size, default=(1024, 768), help="WIDTHxHEIGHT (default 1024x768)")
+    c.add_argument("--elevations", type=_floats, default=(10.0, 30.0, 50.0),
+                   help="camera heights in degrees above the turntable (default 10,30,50)")
+    c.add_argument("--distance", type=float, default=0.30, help="camera distance, metres")
+    c.add_argument("--background", default="white", choices=["white", "black"])
+    c.add_argument("--samples", type=int, default=24, help="Cycles samples per pixel")
+    c.add_argument("--seed", type=int, default=0, help="seed of the turntable jitter (recorded)")
+    c.add_argument("--threads", type=int, default=0, help="Blender threads (0: all)")
+    c.add_argument("--device", default="cpu", choices=["auto", "cpu", "gpu"])
+    c.add_argument("--overwrite", action="store_true")
+    c.set_defaults(func=_capture)
+
+    a = subparsers.add_parser(
+        "add-berry", help="reconstruct a berry asset from a folder of turntable photos",
+        description="Masks, structure from motion (pycolmap, CPU), scale, dense surface, cleaning, texture, "
+                    "berry frame and key points, QA: PHOTOS_DIR -> BERRIES_DIR/ID/ (written only when complete).")
+    a.add_argument("photos", help="folder of photos of one berry (optional masks/ sub-folder overrides masks)")
+    a.add_argument("--id", required=True, help="berry id, [a-z0-9_-]+")
+    a.add_argument("--out", required=True, help="berries folder; the asset goes to OUT/ID/")
+    a.add_argument("--background", default="auto", choices=["white", "black", "auto"])
+    a.add_argument("--scale", default=None,
+                   help="metric scale: camera_distance=M (default 0.30), berry_length=M (top-tip, callipers), "
+                        "or factor=F (metres per SfM unit)")
+    a.add_argument("--seed", type=int, default=0)
+    a.add_argument("--resolution", type=int, default=128, help="visual hull voxels along the longest side")
+    a.add_argument("--no-refine", action="store_true", help="skip the photo-consistency refinement")
+    a.add_argument("--dense", default="auto", choices=["auto", "hull", "colmap"],
+                   help="dense surface method (auto: COLMAP patch-match when pycolmap has CUDA, else hull)")
+    a.add_argument("--faces", type=int, default=20000, help="faces after decimation")
+    a.add_argument("--texture-size", type=int, default=1024)
+    a.add_argument("--cultivar", default="unknown")
+    a.add_argument("--ripeness", default="unknown", choices=["ripe", "unripe", "unknown"])
+    a.add_argument("--licence", default="")
+    a.add_argument("--attribution", default="")
+    a.add_argument("--overwrite", action="store_true")
+    a.add_argument("--keep-work", default=None, help="copy the work folder (masks, SfM model) here")
+    a.set_defaults(func=_add_berry)
+
+
+def _capture(args) -> int:
+    from photogrammetry.capture import capture
+    from photogrammetry.rig import default_plan
+
+    plan = default_plan(views=args.views, width=args.size[0], height=args.size[1],
+                        elevations_deg=tuple(args.elevations), distance_m=args.distance, seed=args.seed)
+    s = capture(args.mesh, args.out, plan, background=args.background, samples=args.samples,
+                threads=args.threads or None, overwrite=args.overwrite, device=args.device)
+    print(f"{s['photos']} photos in {s['out_dir']} ({s['total_s']:.0f} s); ground truth in "
+          f"{s['out_dir']}/ground_truth/")
+    return 0
+
+
+def _add_berry(args) -> int:
+    from photogrammetry.add_berry import AddBerryOptions, add_berry
+
+    opt = AddBerryOptions(background=args.background, scale=args.scale, seed=args.seed, resolution=args.resolution,
+                          refine=not args.no_refine, dense_method=args.dense, target_faces=args.faces,
+                          texture_size=args.texture_size, cultivar=args.cultivar, ripeness=args.ripeness,
+                          licence=args.licence, attribution=args.attribution, overwrite=args.overwrite,
+                          keep_work=args.keep_work)
+    qa = add_berry(args.photos, args.id, args.out, opt)
+    print(f"berry {args.id}: {qa['registered']}/{qa['photos']} photos registered, "
+          f"{qa['mean_reprojection_error_px']:.2f} px; asset in {args.out}/{args.id}/ (QA: qa/qa.json)")
+    gt = qa.get("ground_truth")
+    if gt:  # photos from the virtual rig: report the accuracy against its truth
+        c, s = gt["cameras"], gt["surface"]
+        print(f"vs ground truth: camera centres {100 * c['centre_error_rel_mean']:.2f} % of the ring radius (mean), "
+              f"rotation {c['rotation_error_deg_mean']:.2f} deg (mean); Chamfer {100 * s['chamfer_rel_length']:.2f} % "
+              f"of the length; volume ratio {s.get('volume_ratio')}")
+    return 0

@@ -1,0 +1,126 @@
+"""``straw3d render`` (berry assets -> a verified dataset folder) and ``straw3d demo``."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import yaml
+
+REPO = Path(__file__).resolve().parents[2]
+DEFAULT_CONFIG = REPO / "configs" / "straw3d.yaml"
+DEMO_MESH = REPO / "samples" / "ycb_012_strawberry" / "textured.obj"
+DEMO_ID = "ycb_012"
+DEMO_ATTRIBUTION = ("YCB Object and Model Set, object 012 (strawberry), CC BY 4.0; "
+                    "B. Calli et al., 'The YCB object and model set', 2015")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "render", help="render berry assets into a verified dataset of shards",
+        description="Render every view of each berry asset, write WebDataset shards, manifest, berry copies "
+                    "and contact sheets to DATASET_DIR (docs/dataset_format.md), then verify it.")
+    p.add_argument("berry_dirs", nargs="+", metavar="BERRY_DIR",
+                   help="berry asset folders (berries/<id>/) or folders of them")
+    p.add_argument("--out", required=True, metavar="DATASET_DIR")
+    p.add_argument("--config", help=f"Straw3D config file (its render: section; default {DEFAULT_CONFIG.name} "
+                                    "when present, else built-in defaults)")
+    p.add_argument("--seed", type=int, help="dataset seed (default: the config's seed, else 0)")
+    p.add_argument("--device", choices=["auto", "cpu", "gpu"], help="Cycles device (default: the config's)")
+    p.add_argument("--views", help="render only these view indices, e.g. 0,5,40 (a quick look)")
+    p.add_argument("--overwrite", action="store_true", help="replace DATASET_DIR if it exists")
+    p.set_defaults(func=_render)
+
+    d = subparsers.add_parser(
+        "demo", help="import the bundled YCB strawberry, render its 84 views, verify",
+        description="make demo: import samples/ycb_012_strawberry (YCB Object and Model Set, CC BY 4.0), "
+                    "render its views with configs/straw3d.yaml, verify, and print where everything is.")
+    d.add_argument("--out", required=True, metavar="DIR", help="output folder (replaced if it exists)")
+    d.add_argument("--config", help=f"config file (default {DEFAULT_CONFIG.relative_to(REPO)})")
+    d.add_argument("--seed", type=int)
+    d.add_argument("--device", choices=["auto", "cpu", "gpu"])
+    d.add_argument("--views", help="only these view indices (default: all)")
+    d.set_defaults(func=_demo)
+
+
+def _config_and_seed(args):
+    """(RenderConfig, seed, config path or None) from --config/--seed and the config file."""
+    from straw3d.render.config import RenderConfig
+
+    path = Path(args.config) if args.config else (DEFAULT_CONFIG if DEFAULT_CONFIG.is_file() else None)
+    if path is None:
+        print("note: no configs/straw3d.yaml; using the built-in render defaults")
+        cfg, file_seed = RenderConfig(), None
+    else:
+        cfg = RenderConfig.from_yaml(path)
+        doc = yaml.safe_load(path.read_text()) or {}
+        file_seed = doc.get("seed") if isinstance(doc, dict) else None
+    seed = args.seed if args.seed is not None else (file_seed if isinstance(file_seed, int) else 0)
+    return cfg, seed, path
+
+
+def _views(text):
+    from straw3d.errors import InputError
+
+    if not text:
+        return None
+    try:
+        return [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise InputError(None, f"expected comma-separated view indices, got {text!r}", field="--views") from None
+
+
+def _berry_dirs(paths) -> list[Path]:
+    from straw3d.berries.asset import find_berries
+    from straw3d.errors import InputError
+
+    out = []
+    for p in paths:
+        found = find_berries(p)
+        if not found:
+            raise InputError(p, "no berry asset here (expected berry.yaml, or sub-folders with one)")
+        out += found
+    return out
+
+
+def _report(dataset_dir: Path, seconds: float) -> None:
+    from straw3d.dataset.manifest import load_manifest
+
+    m = load_manifest(dataset_dir)
+    print(f"dataset {dataset_dir}: {m['n_samples']} samples in {m['n_shards']} shards, verified clean "
+          f"({seconds:.0f} s)")
+    print(f"  shards:         {dataset_dir / 'shards'}")
+    print(f"  manifest:       {dataset_dir / 'manifest.json'}")
+    for b in m["berries"]:
+        print(f"  contact sheet:  {dataset_dir / b['contact_sheet']}")
+
+
+def _render(args) -> int:
+    from straw3d.dataset.writer import render_dataset
+
+    cfg, seed, _ = _config_and_seed(args)
+    t0 = time.perf_counter()
+    out = render_dataset(_berry_dirs(args.berry_dirs), args.out, cfg, seed, device=args.device or cfg.device,
+                         overwrite=args.overwrite, view_indices=_views(args.views))
+    _report(Path(out), time.perf_counter() - t0)
+    return 0
+
+
+def _demo(args) -> int:
+    from straw3d.berries.import_mesh import import_mesh
+    from straw3d.dataset.writer import render_dataset
+
+    cfg, seed, path = _config_and_seed(args)
+    out = Path(args.out)
+    t0 = time.perf_counter()
+    print(f"importing {DEMO_MESH.relative_to(REPO)} as berry '{DEMO_ID}' ({DEMO_ATTRIBUTION})")
+    asset = import_mesh(DEMO_MESH, DEMO_ID, out / "berries", overwrite=True, ripeness="ripe",
+                        source="YCB google_16k scan, samples/ycb_012_strawberry", licence="CC BY 4.0",
+                        attribution=DEMO_ATTRIBUTION)
+    views = _views(args.views)
+    n = len(views) if views is not None else cfg.n_views
+    print(f"rendering {n} views with {path or 'built-in defaults'} (seed {seed})")
+    dataset = render_dataset([asset.root], out / "dataset", cfg, seed, device=args.device or cfg.device,
+                             overwrite=True, view_indices=views)
+    _report(Path(dataset), time.perf_counter() - t0)
+    return 0

@@ -1,0 +1,253 @@
+"""``straw3d verify``: every check a dataset folder must pass, independent of the renderer.
+
+:func:`verify_dataset` returns readable problems (empty = clean); it never stops at the first.
+The per-sample checks (:func:`check_sample`) recompute what can be recomputed: key points from
+the berry's 3D key points and the stored K, R, t; the direction from R and from the angles; R
+from the angles; phi from the key points.
+"""
+
+from __future__ import annotations
+
+import numbers
+from collections import Counter
+from pathlib import Path
+
+import cv2
+import numpy as np
+from tqdm import tqdm
+
+from straw3d.berries.asset import load_berry
+from straw3d.dataset.codec import MEMBERS, decode_members
+from straw3d.dataset.manifest import BERRIES_DIR, SHARDS_DIR, load_manifest
+from straw3d.dataset.sample import FORMAT_VERSION, Sample, parse_key
+from straw3d.dataset.shards import SHARD_SUFFIX, iter_records, sha256_file
+from straw3d.errors import Straw3DError
+from straw3d.geometry.camera import project
+from straw3d.geometry.rotations import (
+    direction_from_angles, direction_from_rotation, phi_error_deg, phi_from_keypoints, rotation_from_angles,
+)
+
+REQUIRED_FIELDS = ("format_version", "berry_id", "view_index", "image_size", "K", "R_obj2cam", "t_obj2cam",
+                   "keypoints", "angles_deg", "direction_cam", "seed", "lighting", "calyx_masked", "background")
+KEYPOINT_TOL_PX = 0.5        # stored key point vs. 3D key point projected with the stored camera
+MATRIX_TOL = 1e-6            # orthonormality, R vs. angles, direction vs. R and angles
+PHI_TOL_DEG = 0.1            # phi from exact key points vs. stored phi (exact up to float error)
+PHI_MIN_SEPARATION_PX = 8.0  # below this the key-point phi is too ill-conditioned to compare
+PHI_MAX_THETA_DEG = 89.0     # at theta -> 90 phi is undefined
+BACKGROUND_BAND_PX = 2       # anti-aliased band around the mask exempt from the background check
+BACKGROUND_STRAY_FRACTION = 1e-3  # of the image: faint fringe pixels allowed beyond that band
+
+
+def _array(meta, name, shape):
+    try:
+        a = np.asarray(meta[name], dtype=float)
+    except (TypeError, ValueError):
+        return None
+    return a if a.shape == shape and np.all(np.isfinite(a)) else None
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, numbers.Integral) and not isinstance(x, bool)
+
+
+def check_sample(sample: Sample, keypoints_3d: dict | None = None) -> list[str]:
+    """Problems with one decoded sample; ``keypoints_3d`` (berry frame) enables the projection check."""
+    m, out = sample.meta, []
+    missing = [f for f in REQUIRED_FIELDS if f not in m]
+    if missing:
+        return [f"json is missing field(s) {', '.join(missing)}"]
+    if m["format_version"] != FORMAT_VERSION:
+        out.append(f"format_version is {m['format_version']!r}, expected {FORMAT_VERSION}")
+    berry_id, view = parse_key(sample.key)
+    if m["berry_id"] != berry_id or m["view_index"] != view:
+        out.append(f"json names berry {m['berry_id']!r} view {m['view_index']!r}, the key says {berry_id!r} view {view}")
+    h, w = sample.rgb.shape[:2]
+    if list(m["image_size"]) != [w, h] or sample.mask.shape != (h, w):
+        out.append(f"image_size {m['image_size']} but rgb is {w}x{h} and mask {sample.mask.shape[1]}x{sample.mask.shape[0]}")
+    others = np.nonzero(np.bincount(sample.mask.ravel(), minlength=256)[1:255])[0] + 1
+    if others.size:
+        out.append(f"mask has values other than 0 and 255: {others[:8].tolist()}")
+    fruit = sample.mask == 255
+    if not fruit.any():
+        out.append("mask is empty")
+    bg = m["background"]
+    if not (isinstance(bg, list) and len(bg) == 3 and all(_is_int(v) and 0 <= v <= 255 for v in bg)):
+        out.append(f"background {bg!r} is not [r, g, b] in 0..255")
+    elif sample.mask.shape == (h, w):
+        # Pixels with partial fruit coverage (alpha < 0.5, so outside the mask) are anti-aliased
+        # over the background, and faint fringes of thin features (sepal edges next to a masked
+        # calyx) reach a few pixels past the mask. Beyond a 2-px band only a handful may differ:
+        # many more means the background was not masked or the mask does not match the image.
+        near = cv2.dilate(sample.mask, np.ones((2 * BACKGROUND_BAND_PX + 1,) * 2, np.uint8)) > 0
+        bad = int(np.any(sample.rgb[~near] != np.asarray(bg, np.uint8), axis=-1).sum())
+        if bad > BACKGROUND_STRAY_FRACTION * h * w:
+            out.append(f"{bad} rgb pixels more than {BACKGROUND_BAND_PX} px from the mask are not the "
+                       f"background colour {bg}")
+    if not isinstance(m["calyx_masked"], bool):
+        out.append(f"calyx_masked {m['calyx_masked']!r} is not true/false")
+    if not isinstance(m["lighting"], dict):
+        out.append("lighting is not an object")
+    if not _is_int(m["seed"]) or m["seed"] < 0:
+        out.append(f"seed {m['seed']!r} is not a non-negative integer")
+
+    K, R, t = _array(m, "K", (3, 3)), _array(m, "R_obj2cam", (3, 3)), _array(m, "t_obj2cam", (3,))
+    if K is None:
+        out.append("K is not a finite 3x3 matrix")
+    elif not (K[0, 0] > 0 and abs(K[0, 0] - K[1, 1]) <= 1e-9 * K[0, 0] and K[0, 1] == 0 and K[1, 0] == 0
+              and np.array_equal(K[2], [0, 0, 1])):
+        out.append(f"K is not a square-pixel, zero-skew pinhole: {K.tolist()}")
+    if R is None:
+        out.append("R_obj2cam is not a finite 3x3 matrix")
+    elif np.abs(R.T @ R - np.eye(3)).max() > MATRIX_TOL or np.linalg.det(R) < 0:
+        out.append(f"R_obj2cam is not a rotation (orthonormal, det +1): {R.tolist()}")
+        R = None
+    if t is None:
+        out.append("t_obj2cam is not 3 finite numbers")
+    elif t[2] <= 0:
+        out.append(f"t_obj2cam puts the berry behind the camera (z = {t[2]})")
+
+    a = m["angles_deg"]
+    angles = None
+    if not (isinstance(a, dict) and all(isinstance(a.get(k), numbers.Real) for k in ("phi", "theta", "yaw"))):
+        out.append(f"angles_deg {a!r} lacks numeric phi, theta, yaw")
+    else:
+        angles = (float(a["phi"]), float(a["theta"]), float(a["yaw"]))
+        for name, v, lo, hi, closed in (("phi", angles[0], -180, 180, False), ("theta", angles[1], 0, 90, True),
+                                        ("yaw", angles[2], -180, 180, False)):
+            if not (lo <= v <= hi if closed else lo <= v < hi):
+                out.append(f"angle {name} = {v} is outside [{lo}, {hi}{']' if closed else ')'}")
+        if R is not None and np.abs(rotation_from_angles(*angles) - R).max() > MATRIX_TOL:
+            out.append(f"R_obj2cam is not Rz(phi) Rx(theta) Ry(yaw) of angles_deg {a}")
+
+    d = _array(m, "direction_cam", (3,))
+    if d is None:
+        out.append("direction_cam is not 3 finite numbers")
+    else:
+        if abs(np.linalg.norm(d) - 1) > MATRIX_TOL:
+            out.append(f"direction_cam {d.tolist()} is not a unit vector")
+        if R is not None and np.abs(d - direction_from_rotation(R)).max() > MATRIX_TOL:
+            out.append(f"direction_cam {d.tolist()} != R_obj2cam @ [0, -1, 0] = {direction_from_rotation(R).tolist()}")
+        if angles is not None and np.abs(d - direction_from_angles(angles[0], angles[1])).max() > MATRIX_TOL:
+            out.append(f"direction_cam {d.tolist()} != direction_from_angles(phi, theta)")
+
+    kps = m["keypoints"]
+    uv = {}
+    for name in ("top", "tip"):
+        kp = kps.get(name) if isinstance(kps, dict) else None
+        if not (isinstance(kp, list) and len(kp) == 3 and all(isinstance(x, numbers.Real) for x in kp)
+                and kp[2] in (0, 1) and np.all(np.isfinite(kp[:2]))):
+            out.append(f"keypoints.{name} {kp!r} is not [u, v, visible 0/1]")
+            continue
+        uv[name] = np.asarray(kp[:2], dtype=float)
+        if kp[2] and not (-0.5 <= kp[0] <= w - 0.5 and -0.5 <= kp[1] <= h - 0.5):
+            out.append(f"keypoints.{name} is visible but outside the {w}x{h} image: ({kp[0]:.2f}, {kp[1]:.2f})")
+    if keypoints_3d is not None and K is not None and R is not None and t is not None:
+        for name, p in uv.items():
+            proj = project(K, R, t, keypoints_3d[name])[0][0]
+            err = float(np.linalg.norm(proj - p))
+            if err > KEYPOINT_TOL_PX:
+                out.append(f"keypoints.{name} is {err:.2f} px from the berry's 3D {name} projected with K, R, t")
+    if angles is not None and len(uv) == 2 and angles[1] < PHI_MAX_THETA_DEG \
+            and np.linalg.norm(uv["tip"] - uv["top"]) > PHI_MIN_SEPARATION_PX:
+        err = float(phi_error_deg(phi_from_keypoints(uv["top"], uv["tip"]), angles[0]))
+        if err > PHI_TOL_DEG:
+            out.append(f"phi from the key points differs from angles_deg.phi by {err:.2f} deg")
+
+    if sample.depth is not None:
+        z = sample.depth
+        if z.dtype != np.float32 or z.shape != (h, w):
+            out.append(f"depth is {z.dtype} {z.shape}, expected float32 ({h}, {w})")
+        elif not np.all(np.isfinite(z)) or np.any(z < 0):
+            out.append("depth has negative or non-finite values")
+    return out
+
+
+def _berry_keypoints(dataset_dir: Path, manifest: dict, problems: list[str]) -> dict:
+    """berry id -> keypoints_3d of the berry copies in the dataset (their hashes checked)."""
+    out = {}
+    for b in manifest["berries"]:
+        bid = b.get("id")
+        try:
+            asset = load_berry(dataset_dir / BERRIES_DIR / str(bid))
+        except Straw3DError as e:
+            problems.append(f"berry {bid}: {e}")
+            continue
+        if asset.id != bid:
+            problems.append(f"berries/{bid}/berry.yaml has id {asset.id!r}")
+        if b.get("content_hash") != asset.content_hash:
+            problems.append(f"berry {bid}: manifest content_hash {b.get('content_hash')} != berry.yaml's {asset.content_hash}")
+        out[bid] = asset.keypoints_3d
+    return out
+
+
+def verify_dataset(dataset_dir, progress: bool = False) -> list[str]:
+    """Every problem of the dataset folder, as readable lines; an empty list means clean."""
+    dataset_dir = Path(dataset_dir)
+    try:
+        manifest = load_manifest(dataset_dir)
+    except Straw3DError as e:
+        return [str(e)]
+    problems: list[str] = []
+    shards_dir = dataset_dir / SHARDS_DIR
+    listed = {s["name"]: s for s in manifest["shards"]}
+    if len(listed) != len(manifest["shards"]):
+        dups = [n for n, c in Counter(s["name"] for s in manifest["shards"]).items() if c > 1]
+        problems.append(f"manifest lists shard(s) twice: {', '.join(dups)}")
+    on_disk = {p.name for p in shards_dir.glob(f"*{SHARD_SUFFIX}")} if shards_dir.is_dir() else set()
+    for name in sorted(set(listed) - on_disk):
+        problems.append(f"shards/{name}: listed in the manifest but missing")
+    for name in sorted(on_disk - set(listed)):
+        problems.append(f"shards/{name}: in the folder but not in the manifest")
+    if shards_dir.is_dir():
+        for p in sorted(shards_dir.glob(".*.tmp")):
+            problems.append(f"shards/{p.name}: a temporary file left by an interrupted write")
+
+    expected: dict[str, set] = {name: set() for name in listed}
+    for key, shard in manifest["samples"].items():
+        if shard not in listed:
+            problems.append(f"manifest maps sample {key} to unknown shard {shard}")
+        else:
+            expected[shard].add(key)
+    if manifest.get("n_samples", len(manifest["samples"])) != len(manifest["samples"]):
+        problems.append(f"manifest n_samples {manifest.get('n_samples')} != {len(manifest['samples'])} samples listed")
+    berry_ids = {b.get("id") for b in manifest["berries"]}
+    kp3d = _berry_keypoints(dataset_dir, manifest, problems)
+
+    seen: dict[str, str] = {}
+    bar = tqdm(total=len(manifest["samples"]), unit="sample", desc="verify", disable=not progress)
+    for name in sorted(set(listed) & on_disk):
+        entry, path = listed[name], shards_dir / name
+        digest = sha256_file(path)
+        if digest != entry.get("sha256"):
+            problems.append(f"shards/{name}: sha256 {digest} does not match the manifest's {entry.get('sha256')}")
+        keys = []
+        try:
+            for key, members in iter_records(path):
+                bar.update(1)
+                keys.append(key)
+                where = f"shards/{name}: {key}"
+                if key in seen:
+                    problems.append(f"{where}: also in shards/{seen[key]}")
+                seen.setdefault(key, name)
+                unknown = sorted(set(members) - set(MEMBERS))
+                if unknown:
+                    problems.append(f"{where}: unknown member(s) {', '.join(unknown)}")
+                try:
+                    sample = decode_members(key, members)
+                except Straw3DError as e:
+                    problems.append(f"shards/{name}: {e}")
+                    continue
+                bid = sample.meta.get("berry_id")
+                if bid not in berry_ids:
+                    problems.append(f"{where}: berry {bid!r} is not in the manifest's berries")
+                problems += [f"{where}: {p}" for p in check_sample(sample, kp3d.get(bid))]
+        except Straw3DError as e:
+            problems.append(f"shards/{name}: {e}")
+        if len(keys) != entry.get("n_samples"):
+            problems.append(f"shards/{name}: holds {len(keys)} samples, the manifest says {entry.get('n_samples')}")
+        for key in sorted(expected.get(name, set()) - set(keys)):
+            problems.append(f"shards/{name}: sample {key} is in the manifest but not in the shard")
+        for key in sorted(set(keys) - expected.get(name, set())):
+            problems.append(f"shards/{name}: sample {key} is in the shard but the manifest does not map it here")
+    bar.close()
+    return problems

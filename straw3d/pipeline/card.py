@@ -1,0 +1,159 @@
+"""The dataset card, ``DATASET_DIR/README.md``: what is in the dataset, how it was made, and
+pictures a researcher looks at before training on it (figures in ``DATASET_DIR/card/``).
+
+Everything is read back from the finished dataset (manifest and shards), not from the build's
+memory, so the card describes the files as they are.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from straw3d import atomic
+from straw3d.dataset.manifest import load_manifest
+from straw3d.dataset.shards import iter_records
+
+CARD_DIR = "card"
+KEYPOINTS = ("top", "tip")
+
+
+def read_annotations(dataset_dir) -> list[dict]:
+    """Every sample's json annotation, in manifest shard order (images are not decoded)."""
+    dataset_dir = Path(dataset_dir)
+    out = []
+    for shard in load_manifest(dataset_dir)["shards"]:
+        for _, members in iter_records(dataset_dir / shard["path"]):
+            out.append(json.loads(members["json"]))
+    return out
+
+
+def _save(fig, path: Path) -> str:
+    import matplotlib.pyplot as plt
+
+    with atomic.atomic_path(path) as tmp:
+        fig.savefig(tmp, format="png", dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return f"{CARD_DIR}/{path.name}"
+
+
+def plot_angles(metas: list[dict], path: Path) -> str:
+    import matplotlib.pyplot as plt
+
+    phi = [m["angles_deg"]["phi"] for m in metas]
+    theta = [m["angles_deg"]["theta"] for m in metas]
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.2), layout="constrained")
+    ax[0].hist(phi, bins=36, range=(-180, 180), color="#c0392b")
+    ax[0].set(xlabel="φ (roll), degrees", ylabel="samples", title="φ: in-plane angle", xlim=(-180, 180))
+    ax[1].hist(theta, bins=36, range=(0, 90), color="#27ae60")
+    ax[1].set(xlabel="θ (pitch), degrees", title="θ: out-of-plane angle", xlim=(0, 90))
+    return _save(fig, path)
+
+
+def plot_keypoint_heatmaps(metas: list[dict], path: Path) -> str:
+    import matplotlib.pyplot as plt
+
+    w, h = metas[0]["image_size"]
+    fig, ax = plt.subplots(1, 2, figsize=(10, 4.2), layout="constrained")
+    for a, name in zip(ax, KEYPOINTS):
+        uv = np.array([m["keypoints"][name][:2] for m in metas], dtype=float)
+        hist, _, _ = np.histogram2d(uv[:, 1], uv[:, 0], bins=32, range=[[-0.5, h - 0.5], [-0.5, w - 0.5]])
+        im = a.imshow(hist, extent=(-0.5, w - 0.5, h - 0.5, -0.5), cmap="magma")
+        a.set(title=f"{name} key point (u, v), all views", xlabel="u (px)", ylabel="v (px)")
+        fig.colorbar(im, ax=a, fraction=0.046, label="samples")
+    return _save(fig, path)
+
+
+def visibility_rates(metas: list[dict]) -> dict[str, float]:
+    return {name: float(np.mean([m["keypoints"][name][2] for m in metas])) for name in KEYPOINTS}
+
+
+def plot_visibility(metas: list[dict], path: Path) -> str:
+    import matplotlib.pyplot as plt
+
+    theta = np.array([m["angles_deg"]["theta"] for m in metas])
+    edges = np.linspace(0, 90, 10)
+    centres = (edges[:-1] + edges[1:]) / 2
+    fig, ax = plt.subplots(figsize=(5.5, 3.2))
+    for name, colour in zip(KEYPOINTS, ("#8e44ad", "#e67e22")):
+        vis = np.array([m["keypoints"][name][2] for m in metas], dtype=float)
+        idx = np.clip(np.digitize(theta, edges) - 1, 0, len(centres) - 1)
+        rate = [vis[idx == i].mean() if np.any(idx == i) else np.nan for i in range(len(centres))]
+        ax.plot(centres, rate, "o-", color=colour, label=f"{name} ({vis.mean():.0%} overall)")
+    ax.set(xlabel="θ (pitch), degrees", ylabel="visible fraction", ylim=(-0.03, 1.03),
+           title="Key point visibility (ray cast) by θ")
+    ax.legend()
+    return _save(fig, path)
+
+
+def _table(rows: list[list[str]], header: list[str]) -> str:
+    def esc(x):
+        return str(x).replace("|", "\\|").replace("\n", " ")
+
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(esc(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def write_dataset_card(dataset_dir, failed: dict | None = None, problems: list[str] | None = None,
+                       n_contact_sheets: int = 4) -> Path:
+    """Write ``README.md`` and its figures from the dataset's manifest and shards; returns the path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    dataset_dir = Path(dataset_dir)
+    manifest = load_manifest(dataset_dir)
+    metas = read_annotations(dataset_dir)
+    figs = dataset_dir / CARD_DIR
+    figs.mkdir(exist_ok=True)
+    berries = manifest["berries"]
+    ripeness: dict[str, int] = {}
+    for b in berries:
+        ripeness[b.get("ripeness", "unknown")] = ripeness.get(b.get("ripeness", "unknown"), 0) + 1
+    vis = visibility_rates(metas) if metas else {}
+    lines = [
+        "# Straw3D dataset card", "",
+        "Rendered views of strawberries with exact top/tip key points and pose ground truth, for "
+        "fruit-pose estimation (Le Louëdec & Cielniak, *Key Point-based Orientation Estimation of "
+        "Strawberries for Robotic Fruit Picking*). Format: `docs/dataset_format.md`; conventions "
+        "(φ = roll, θ = pitch, OpenCV cameras): `docs/conventions.md`.", "",
+        "## Counts", "",
+        _table([["berries", len(berries)], ["samples", manifest["n_samples"]], ["shards", manifest["n_shards"]],
+                ["views per berry", ", ".join(sorted({str(b["n_samples"]) for b in berries}))],
+                ["ripeness", ", ".join(f"{k}: {v}" for k, v in sorted(ripeness.items()))],
+                ["image size", "×".join(map(str, metas[0]["image_size"])) if metas else "-"],
+                ["top visible", f"{vis.get('top', 0):.1%}"], ["tip visible", f"{vis.get('tip', 0):.1%}"],
+                ["created (UTC)", manifest.get("created_utc", "")]], ["", ""]), "",
+    ]
+    if failed:
+        lines += ["## Berries that failed in the last build (not in this dataset)", "",
+                  _table([[b, str(e).splitlines()[0][:200]] for b, e in sorted(failed.items())], ["berry", "error"]), ""]
+    if problems:
+        lines += ["## Verification problems", ""] + [f"- {p}" for p in problems[:50]] + [""]
+    else:
+        lines += ["`straw3d verify` found no problems when this card was written.", ""]
+    if metas:
+        lines += ["## Pose distribution", "", f"![phi and theta histograms]({plot_angles(metas, figs / 'angles.png')})", "",
+                  "## Key points", "",
+                  f"![key point position heatmaps]({plot_keypoint_heatmaps(metas, figs / 'keypoint_heatmaps.png')})", "",
+                  f"![key point visibility]({plot_visibility(metas, figs / 'visibility.png')})", ""]
+    sheets = [b for b in berries if (dataset_dir / b.get("contact_sheet", "")).is_file()]
+    if sheets and n_contact_sheets:
+        pick = [sheets[int(i)] for i in np.unique(np.linspace(0, len(sheets) - 1, min(n_contact_sheets, len(sheets))).round())]
+        lines += ["## Contact sheets", "", f"{len(pick)} of {len(sheets)} (all in `contact_sheets/`).", ""]
+        lines += [f"### {b['id']}\n\n![{b['id']}]({b['contact_sheet']})\n" for b in pick]
+    lines += ["## Source scans and licences", "",
+              _table([[b["id"], b.get("source", ""), b.get("licence", ""), b.get("attribution", ""),
+                       b.get("ripeness", ""), b.get("n_samples", "")] for b in berries],
+                     ["berry", "source", "licence", "attribution", "ripeness", "samples"]), "",
+              "## Seeds", "", "```yaml", yaml.safe_dump(manifest.get("seeds", {}), sort_keys=False).rstrip(), "```", "",
+              "## Software", "", _table([[k, v] for k, v in manifest.get("software", {}).items()], ["package", "version"]), "",
+              "## Config", "", "```yaml", yaml.safe_dump(manifest.get("config", {}), sort_keys=False).rstrip(), "```", ""]
+    if manifest.get("extra", {}).get("build"):
+        lines += [f"Code version: `{manifest['extra']['build'].get('code_version', '')}`.", ""]
+    path = dataset_dir / "README.md"
+    atomic.write_text(path, "\n".join(lines))
+    return path

@@ -1,0 +1,193 @@
+"""Render one berry's views and annotate them: the render stage's library entry point.
+
+One fresh Blender worker process (``blender_scripts/render_views.py``) renders every view of the
+berry; this process reads the images back and computes everything that is geometry in numpy:
+the mask (from the film's alpha), the key points (projected with the stored K, R, t), their
+visibility (a ray cast against the mesh) and the rest of the annotation of
+docs/dataset_format.md.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import tempfile
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from straw3d.berries.asset import BerryAsset, load_berry
+from straw3d.dataset.sample import FORMAT_VERSION, Sample, sample_key
+from straw3d.errors import BerryError
+from straw3d.geometry.camera import project
+from straw3d.render.config import RenderConfig
+from straw3d.render.mesh import RenderMesh, load_render_mesh
+from straw3d.render.plan import ViewSpec, plan_views
+from straw3d.render.visibility import keypoint_visibility
+from straw3d.render.worker import BlenderWorkerError, run_blender_script
+
+log = logging.getLogger(__name__)
+
+WORKER_MODULE = "blender_scripts.render_views"
+KEYPOINT_NAMES = ("top", "tip")
+
+
+def render_berry(berry_dir, config: RenderConfig, seed: int, device: str | None = "auto", view_indices=None,
+                 log_path=None, progress=None, info: dict | None = None, probe_points=None) -> list[Sample]:
+    """Render and annotate the views of the berry asset in ``berry_dir`` (or a loaded BerryAsset).
+
+    ``seed`` is the dataset seed (each view derives its own, stored in ``meta["seed"]``);
+    ``view_indices`` renders a subset of the ``config.n_views`` planned views (same plan, same
+    annotations); ``device`` auto|cpu|gpu (None: ``config.device``); ``progress(n_done, n_total)``
+    is called as views finish; the worker's output goes to ``log_path``. ``info``, when given, is
+    filled with the worker's report (device used, seconds per view, RSS, and Blender's own
+    projection of ``probe_points``, see :func:`render_views`).
+    Raises InputError for a bad asset and BerryError when rendering fails.
+    """
+    asset = berry_dir if isinstance(berry_dir, BerryAsset) else load_berry(berry_dir)
+    rmesh = load_render_mesh(asset.mesh_path)
+    views = plan_views(asset, config, seed, vertices=rmesh.vertices)
+    if view_indices is not None:
+        wanted = [int(i) for i in view_indices]
+        bad = [i for i in wanted if not 0 <= i < len(views)]
+        if bad:
+            raise ValueError(f"berry {asset.id}: view indices {bad} outside 0..{len(views) - 1}")
+        views = [views[i] for i in wanted]
+    holdout = asset.calyx_face_indices() if config.mask_calyx else np.zeros(0, dtype=np.int64)
+    if holdout.size and (holdout.min() < 0 or holdout.max() >= len(rmesh.faces)):
+        raise BerryError(asset.id, f"calyx face indices ({asset.calyx_faces}) reach outside the mesh's "
+                                   f"{len(rmesh.faces)} faces: was the mesh re-exported after the labels?")
+    rgba, report = render_views(rmesh, views, config, device=device or config.device, holdout_faces=holdout,
+                                log_path=log_path, progress=progress, berry_id=asset.id,
+                                probe_points=probe_points)
+    log.info("berry %s: %d views on %s in %.1f s (%.2f s/view), worker peak RSS %.0f MiB", asset.id,
+             len(views), report["device"]["device"], report["total_s"],
+             np.mean([v["seconds"] for v in report["views"]]), report["peak_rss_mb"])
+    if info is not None:
+        info.update(report)
+    length = float(np.linalg.norm(asset.tip - asset.top))
+    return [annotate(asset, rmesh, v, img, config, length) for v, img in zip(views, rgba)]
+
+
+def render_views(rmesh: RenderMesh, views: list[ViewSpec], config: RenderConfig, device: str = "auto",
+                 holdout_faces=None, log_path=None, progress=None, berry_id: str = "berry",
+                 probe_points=None, cycles_overrides: dict | None = None,
+                 read_images: bool = True) -> tuple[list[np.ndarray], dict]:
+    """Render ``views`` of ``rmesh`` in one worker; (RGBA float32 images with straight alpha, report).
+
+    The lower-level call behind :func:`render_berry`, also used by the benchmark and the tests:
+    views may have any ``image_size``. ``probe_points`` (berry frame) are projected by Blender's
+    own camera code too (``report["views"][i]["probe_uv"]``) to check the camera conversion.
+    ``cycles_overrides`` sets further ``scene.cycles`` properties by name (benchmark variants);
+    ``read_images=False`` skips reading the images back (memory benchmarks over many views).
+    """
+    if not views:
+        return [], {"device": {"device": "none"}, "total_s": 0.0, "peak_rss_mb": 0.0, "views": []}
+    with tempfile.TemporaryDirectory(prefix=f"straw3d-render-{berry_id}-") as tmp:
+        tmp = Path(tmp)
+        np.savez(tmp / "mesh.npz", vertices=rmesh.vertices, faces=rmesh.faces, uv=rmesh.uv)
+        texture = tmp / "texture.png"
+        cv2.imwrite(str(texture), cv2.cvtColor(rmesh.texture_reduced(config.texture_max_px), cv2.COLOR_RGB2BGR))
+        progress_path = tmp / "progress.json"
+        job = {
+            "mesh_npz": str(tmp / "mesh.npz"),
+            "texture": str(texture),
+            "out_dir": str(tmp / "out"),
+            "progress_path": str(progress_path),
+            "device": device,
+            "threads": int(config.threads),
+            "sensor_width_mm": float(config.camera.sensor_width_mm),
+            "cycles": {
+                "samples": config.samples, "adaptive": config.adaptive,
+                "adaptive_threshold": config.adaptive_threshold, "denoise": config.denoise,
+                "denoiser": config.denoiser, "denoise_prefilter": config.denoise_prefilter,
+                "denoise_quality": config.denoise_quality, "max_bounces": config.max_bounces,
+                "diffuse_bounces": config.diffuse_bounces, "glossy_bounces": config.glossy_bounces,
+            },
+            "cycles_overrides": dict(cycles_overrides or {}),
+            "material": {"kind": config.material, "roughness": config.roughness},
+            "holdout_faces": [int(i) for i in (holdout_faces if holdout_faces is not None else [])],
+            "probe_points": [list(map(float, p)) for p in probe_points] if probe_points is not None else [],
+            "views": [dict(v.to_job(), seed=v.seed) for v in views],
+        }
+        poll = None
+        if progress is not None:
+            last = [-1]
+
+            def poll():
+                try:
+                    done = json.loads(progress_path.read_text())["done"]
+                except (OSError, ValueError, KeyError):
+                    return
+                if done != last[0]:
+                    last[0] = done
+                    progress(done, len(views))
+
+        try:
+            report = run_blender_script(WORKER_MODULE, job, timeout_s=config.worker_timeout_s,
+                                        threads=config.threads or None, log_path=log_path, poll=poll)
+        except BlenderWorkerError as e:
+            raise BerryError(berry_id, f"rendering failed: {e}") from e
+        images = [read_rgba(rec["image"]) for rec in report["views"]] if read_images else []
+    return images, report
+
+
+def read_rgba(path) -> np.ndarray:
+    """A Blender RGBA PNG as float32 (H, W, 4) in [0, 1]; Blender writes PNG with straight alpha."""
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None or img.ndim != 3 or img.shape[2] != 4:
+        raise BlenderWorkerError(f"worker output {path} is not an RGBA image")
+    scale = 65535.0 if img.dtype == np.uint16 else 255.0
+    return cv2.cvtColor(img, cv2.COLOR_BGRA2RGBA).astype(np.float32) / scale
+
+
+def composite(rgba: np.ndarray, background) -> tuple[np.ndarray, np.ndarray]:
+    """(rgb uint8 over the background colour, mask uint8 with 255 = fruit: alpha >= 0.5)."""
+    a = rgba[..., 3:4]
+    bg = np.asarray(background, dtype=np.float32) / 255.0
+    rgb = rgba[..., :3] * a + bg * (1.0 - a)
+    rgb8 = np.clip(np.round(rgb * 255.0), 0, 255).astype(np.uint8)
+    mask = np.where(rgba[..., 3] >= 0.5, 255, 0).astype(np.uint8)
+    return rgb8, mask
+
+
+def annotate(asset: BerryAsset, rmesh: RenderMesh, view: ViewSpec, rgba: np.ndarray, config: RenderConfig,
+             length_m: float | None = None) -> Sample:
+    """The Sample of one rendered view: image, mask and the full json annotation."""
+    size = view.image_size
+    if rgba.shape[:2] != (size, size):
+        raise BerryError(asset.id, f"view {view.view_index}: rendered {rgba.shape[1]}x{rgba.shape[0]}, "
+                                   f"expected {size}x{size}")
+    rgb, mask = composite(rgba, config.background)
+    kp3 = np.stack([asset.keypoints_3d[k] for k in KEYPOINT_NAMES])
+    uv, _ = project(view.K, view.R_obj2cam, view.t_obj2cam, kp3)
+    if length_m is None:
+        length_m = float(np.linalg.norm(asset.tip - asset.top))
+    vis = keypoint_visibility(kp3, view.R_obj2cam, view.t_obj2cam, rmesh.vertices, rmesh.faces,
+                              tolerance_m=config.visibility_tolerance * length_m)
+    inside = (uv >= -0.5).all(axis=1) & (uv <= size - 0.5).all(axis=1)
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "berry_id": asset.id,
+        "view_index": int(view.view_index),
+        "image_size": [int(size), int(size)],
+        "K": view.K.tolist(),
+        "R_obj2cam": view.R_obj2cam.tolist(),
+        "t_obj2cam": view.t_obj2cam.tolist(),
+        "keypoints": {name: [float(uv[i, 0]), float(uv[i, 1]), int(bool(vis[i] and inside[i]))]
+                      for i, name in enumerate(KEYPOINT_NAMES)},
+        "angles_deg": view.angles_deg,
+        "direction_cam": [float(x) for x in view.direction_cam],
+        "seed": int(view.seed),
+        "lighting": view.lighting,
+        "calyx_masked": bool(config.mask_calyx and asset.calyx_faces),
+        "background": [int(x) for x in config.background],
+    }
+    depth = None
+    if config.write_depth:
+        from straw3d.render.raster import depth_map
+
+        depth = depth_map(view.K, view.R_obj2cam, view.t_obj2cam, rmesh.vertices, rmesh.faces, size)
+        depth[mask == 0] = 0.0
+    return Sample(key=sample_key(asset.id, view.view_index), rgb=rgb, mask=mask, meta=meta, depth=depth)

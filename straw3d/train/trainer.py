@@ -1,0 +1,297 @@
+"""Train one model on one fold: checkpoints every epoch, exact resume, a run record.
+
+A run folder holds ``run.json`` (kind, preset, config, seed, fold and its berries, the dataset's
+manifest hash, the initial weights, versions, per-epoch losses), ``checkpoint.pt`` (model +
+optimiser + epoch, written atomically after every epoch) and ``model.pt`` (final weights).
+All randomness is drawn per epoch from the run seed (``straw3d.seeds.derive_seed``): the weight
+initialisation, the batch order and the key point jitter, so a resumed run continues exactly as
+an uninterrupted one would.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import platform
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from straw3d import __version__, atomic
+from straw3d.dataset import splits as splits_mod
+from straw3d.dataset.torch_data import SampleTensors, ShardStream, collate, manifest_hash
+from straw3d.errors import InputError
+from straw3d.seeds import derive_seed
+from straw3d.train.hourglass import StackedHourglass, heatmap_loss
+from straw3d.train.presets import KINDS, preset_config
+from straw3d.train.vgg import DirectionRegressor, ThetaRegressor, load_imagenet_features
+
+log = logging.getLogger(__name__)
+RUN_VERSION = 1
+_EXTENDABLE = ("epochs", "max_train_s")
+
+
+def build_model(kind: str, cfg: dict) -> torch.nn.Module:
+    if kind == "keypoints":
+        return StackedHourglass(cfg["n_stacks"], cfg["channels"], cfg["depth"])
+    if kind == "theta":
+        return ThetaRegressor(cfg["width"], cfg["hidden"])
+    if kind == "baseline":
+        return DirectionRegressor(cfg["width"], cfg["hidden"])
+    raise InputError(None, f"unknown model kind {kind!r}; expected one of {KINDS}", field="kind")
+
+
+def _heatmap_size(kind: str, cfg: dict) -> int:
+    # The regressors do not use heatmaps; a 1-pixel map keeps the shared encoder cheap.
+    return cfg["heatmap_size"] if kind == "keypoints" else 1
+
+
+def _make_data(kind, cfg, data_dir, berries, seed):
+    hm, sigma = _heatmap_size(kind, cfg), cfg.get("sigma", 1.0)
+    if cfg["in_memory"]:
+        return SampleTensors(data_dir, berries, cfg["input_size"], hm, sigma, progress=True)
+    return ShardStream(data_dir, berries, cfg["input_size"], hm, sigma, seed=seed,
+                       shuffle=True, buffer=cfg["shuffle_buffer"])
+
+
+def _loader(ds, cfg, seed, epoch):
+    if isinstance(ds, ShardStream):
+        ds.set_epoch(epoch)
+        return DataLoader(ds, batch_size=cfg["batch_size"], num_workers=cfg["workers"], collate_fn=collate)
+    g = torch.Generator().manual_seed(derive_seed(seed, "batches", epoch))
+    return DataLoader(ds, batch_size=cfg["batch_size"], shuffle=True, generator=g, collate_fn=collate,
+                      num_workers=cfg["workers"], drop_last=len(ds) > cfg["batch_size"])
+
+
+def _optimizer(model, cfg):
+    if cfg["optimizer"] == "rmsprop":
+        return torch.optim.RMSprop(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
+    if cfg["optimizer"] == "adam":
+        return torch.optim.Adam(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
+    raise InputError(None, f"unknown optimizer {cfg['optimizer']!r} (adam, rmsprop)", field="optimizer")
+
+
+def resolve_device(device: str = "auto") -> torch.device:
+    """``auto``: the GPU when torch sees one, else the CPU."""
+    if device == "auto":
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cuda" and not torch.cuda.is_available():
+        raise InputError(None, "--device cuda asked for, but torch sees no GPU", field="device")
+    return torch.device(device)
+
+
+def describe_device(dev: torch.device) -> str:
+    if dev.type == "cuda":
+        return f"cuda: {torch.cuda.get_device_name(dev)}"
+    return f"cpu: {torch.get_num_threads()} torch threads"
+
+
+def _to(batch, dev):
+    return {k: (v.to(dev, non_blocking=True) if torch.is_tensor(v) else v) for k, v in batch.items()}
+
+
+def regressor_keypoints(batch, jitter_px: float, gen: torch.Generator | None) -> torch.Tensor:
+    """(B, 4) key point input of the theta regressor, divided by the image size.
+
+    Training uses ground-truth key points plus seeded Gaussian jitter of ``jitter_px`` pixels, so
+    the regressor does not rely on exact points it will not get from the detector at test time
+    (the paper does not say which it trained on).
+    """
+    kp = batch["keypoints"].reshape(-1, 4).clone()
+    if jitter_px > 0 and gen is not None:
+        # Drawn on the CPU generator so the jitter is the same on any device.
+        kp += (torch.randn(kp.shape, generator=gen) * jitter_px).to(kp.device)
+    return kp / batch["image_size"].view(-1, 1)
+
+
+def step_loss(kind, model, batch, cfg, gen):
+    if kind == "keypoints":
+        return heatmap_loss(model(batch["image"]), batch["heatmaps"])
+    if kind == "theta":
+        theta = torch.deg2rad(batch["angles"][:, 1])
+        pred = model(batch["image"], regressor_keypoints(batch, cfg["keypoint_jitter_px"], gen))
+        return torch.nn.functional.mse_loss(pred, theta)
+    return torch.nn.functional.mse_loss(model(batch["image"]), batch["direction"])
+
+
+def _versions():
+    return {"straw3d": __version__, "torch": torch.__version__, "numpy": np.__version__,
+            "python": platform.python_version()}
+
+
+def _fold_info(data_dir, fold):
+    path = Path(data_dir) / "splits.json"
+    if not path.exists():
+        log.info("no %s: writing the default %d-fold berry-grouped splits (seed 0)", path, splits_mod.DEFAULT_FOLDS)
+        splits_mod.write_splits(data_dir, splits_mod.DEFAULT_FOLDS, seed=0)
+    splits = splits_mod.load_splits(data_dir)
+    train, test = splits_mod.fold_berries(splits, fold)
+    return {"fold": int(fold), "k": splits["k"], "split_seed": splits["seed"],
+            "splits_sha256": splits_mod.splits_hash(splits), "train_berries": train, "test_berries": test}
+
+
+def train(kind: str, data_dir, fold: int, out_dir, preset: str = "paper", seed: int = 0,
+          resume: bool = False, overrides: dict | None = None, imagenet_weights=None,
+          progress: bool = True, device: str = "auto") -> Path:
+    """Train ``kind`` (keypoints | theta | baseline) on the training berries of ``fold``.
+
+    Returns the run folder. ``resume`` continues from ``checkpoint.pt`` (the dataset's manifest
+    hash and the config must match the recorded ones). ``imagenet_weights``: a local torchvision
+    VGG16 state dict for the regressors; otherwise random initialisation, recorded as such.
+    """
+    from tqdm import tqdm
+
+    data_dir, out = Path(data_dir), Path(out_dir)
+    cfg = preset_config(kind, preset, overrides)
+    if imagenet_weights is not None:
+        if kind == "keypoints":
+            raise InputError(imagenet_weights, "ImageNet weights apply to theta/baseline (VGG16) only")
+        cfg["imagenet_weights"] = str(imagenet_weights)
+    mhash = manifest_hash(data_dir)
+    fold_info = _fold_info(data_dir, fold)
+    run_path, ckpt_path = out / "run.json", out / "checkpoint.pt"
+
+    torch.manual_seed(derive_seed(seed, "init", kind))
+    model = build_model(kind, cfg)
+    init = "random"
+    if cfg.get("imagenet_weights"):
+        init = f"imagenet:{cfg['imagenet_weights']} sha256:{load_imagenet_features(model.features, cfg['imagenet_weights'])}"
+    dev = resolve_device(device)
+    model.to(dev)
+    opt = _optimizer(model, cfg)
+
+    start_epoch, history, elapsed = 0, [], 0.0
+    if run_path.exists() or ckpt_path.exists():
+        if not resume:
+            raise InputError(out, "already holds a run; pass --resume to continue it or choose another --out")
+        rec = json.loads(run_path.read_text())
+        # epochs and the time limit may grow on resume (train longer); nothing else may change.
+        same_cfg = {k: v for k, v in cfg.items() if k not in _EXTENDABLE}
+        rec_cfg = {k: v for k, v in rec.get("config", {}).items() if k not in _EXTENDABLE}
+        for field, ours, theirs in (("kind", kind, rec.get("kind")), ("dataset_manifest_sha256", mhash, rec.get("dataset_manifest_sha256")),
+                                    ("config", same_cfg, rec_cfg), ("seed", seed, rec.get("seed")),
+                                    ("fold", fold_info, rec.get("fold"))):
+            if theirs != ours:
+                raise InputError(run_path, f"recorded {field} differs from this invocation; cannot resume", field=field)
+        init = rec["init_weights"]
+        if ckpt_path.exists():
+            ck = torch.load(ckpt_path, map_location="cpu", weights_only=True)
+            model.load_state_dict(ck["model"])
+            model.to(dev)
+            opt.load_state_dict(ck["optimizer"])
+            start_epoch, history, elapsed = int(ck["epoch"]) + 1, rec.get("history", []), float(rec.get("train_s", 0))
+    out.mkdir(parents=True, exist_ok=True)
+
+    record = {"version": RUN_VERSION, "kind": kind, "preset": preset, "config": cfg, "seed": int(seed),
+              "fold": fold_info, "dataset": str(data_dir.resolve()), "dataset_manifest_sha256": mhash,
+              "init_weights": init, "versions": _versions(), "device": describe_device(dev),
+              "history": history, "train_s": elapsed, "status": "training"}
+    atomic.write_json(run_path, record)
+    if start_epoch >= cfg["epochs"]:
+        log.info("%s: already trained for %d epochs", out, cfg["epochs"])
+        return out
+
+    ds = _make_data(kind, cfg, data_dir, fold_info["train_berries"], seed)
+    status = "done"
+    bar = tqdm(range(start_epoch, cfg["epochs"]), desc=f"train {kind}", unit="epoch", disable=not progress,
+               initial=start_epoch, total=cfg["epochs"])
+    for epoch in bar:
+        t0 = time.perf_counter()
+        model.train()
+        gen = torch.Generator().manual_seed(derive_seed(seed, "jitter", epoch))
+        losses = []
+        for batch in _loader(ds, cfg, seed, epoch):
+            loss = step_loss(kind, model, _to(batch, dev), cfg, gen)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            losses.append(float(loss.detach()))
+        if not losses:
+            raise InputError(data_dir, f"fold {fold}: no training samples")
+        elapsed += time.perf_counter() - t0
+        history.append({"epoch": epoch, "loss": float(np.mean(losses)), "elapsed_s": round(elapsed, 2)})
+        bar.set_postfix(loss=f"{history[-1]['loss']:.4g}")
+        with atomic.atomic_path(ckpt_path) as tmp:
+            torch.save({"model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch}, tmp)
+        record.update(history=history, train_s=round(elapsed, 2))
+        atomic.write_json(run_path, record)
+        if cfg.get("max_train_s") and elapsed >= cfg["max_train_s"] and epoch + 1 < cfg["epochs"]:
+            status = f"stopped at the time limit ({cfg['max_train_s']} s) after {epoch + 1} epochs"
+            log.warning("%s: %s", out, status)
+            break
+    with atomic.atomic_path(out / "model.pt") as tmp:
+        torch.save(model.state_dict(), tmp)
+    record.update(status=status, epochs_done=len(history))
+    atomic.write_json(run_path, record)
+    return out
+
+
+@dataclass
+class Run:
+    path: Path
+    record: dict
+    model: torch.nn.Module
+
+    @property
+    def kind(self) -> str:
+        return self.record["kind"]
+
+    @property
+    def cfg(self) -> dict:
+        return self.record["config"]
+
+
+def load_run(run_dir, device: str = "cpu") -> Run:
+    """A finished run's record and model (eval mode) from ``model.pt``, else its last checkpoint."""
+    run_dir = Path(run_dir)
+    rec_path = run_dir / "run.json"
+    if not rec_path.exists():
+        raise InputError(run_dir, "no run.json: not a Straw3D training run")
+    rec = json.loads(rec_path.read_text())
+    model = build_model(rec["kind"], rec["config"])
+    if (run_dir / "model.pt").exists():
+        state = torch.load(run_dir / "model.pt", map_location="cpu", weights_only=True)
+    elif (run_dir / "checkpoint.pt").exists():
+        state = torch.load(run_dir / "checkpoint.pt", map_location="cpu", weights_only=True)["model"]
+    else:
+        raise InputError(run_dir, "no model.pt or checkpoint.pt: the run has not finished an epoch")
+    model.load_state_dict(state)
+    model.to(resolve_device(device))
+    model.eval()
+    return Run(run_dir, rec, model)
+
+
+def resize_images(images: torch.Tensor, size: int) -> torch.Tensor:
+    if images.shape[-1] == size:
+        return images
+    return torch.nn.functional.interpolate(images, size=(size, size), mode="area")
+
+
+@torch.no_grad()
+def predict_keypoints(run: Run, images: torch.Tensor, image_size: float = 256.0) -> np.ndarray:
+    """(B, 2, 2) (top, tip) key points in pixels of the ``image_size`` image, from the max over
+    the stacks' heatmaps (straw3d.train.heatmaps)."""
+    from straw3d.train.heatmaps import combine_stacks, decode_heatmaps
+
+    hm = run.model.predict(resize_images(images.to(_model_device(run)), run.cfg["input_size"]))
+    return decode_heatmaps(combine_stacks(hm), image_size)
+
+
+@torch.no_grad()
+def predict_theta_deg(run: Run, images: torch.Tensor, keypoints_px, image_size: float = 256.0) -> np.ndarray:
+    dev = _model_device(run)
+    kp = torch.as_tensor(np.asarray(keypoints_px, dtype=np.float32)).reshape(-1, 4).to(dev) / float(image_size)
+    return np.rad2deg(run.model(resize_images(images.to(dev), run.cfg["input_size"]), kp).cpu().numpy())
+
+
+@torch.no_grad()
+def predict_direction(run: Run, images: torch.Tensor) -> np.ndarray:
+    return run.model(resize_images(images.to(_model_device(run)), run.cfg["input_size"])).cpu().numpy()
+
+
+def _model_device(run: Run) -> torch.device:
+    return next(run.model.parameters()).device

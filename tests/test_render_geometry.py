@@ -1,0 +1,171 @@
+"""Render stage, the pure-numpy side: config checks, the view plan, lighting, ray casts, depth."""
+
+import numpy as np
+import pytest
+import trimesh
+import yaml
+
+from straw3d.berries.asset import BerryAsset
+from straw3d.errors import InputError
+from straw3d.geometry.camera import project
+from straw3d.geometry.rotations import angles_from_rotation, phi_from_keypoints, rotation_from_angles, wrap_deg
+from straw3d.render.config import RenderConfig
+from straw3d.render.lighting import blackbody_rgb, sun_direction_cam
+from straw3d.render.plan import plan_views
+from straw3d.render.raster import depth_map
+from straw3d.render.visibility import first_hits, keypoint_visibility
+
+
+def ellipsoid_asset(tmp_path, a=0.012, b=0.02):
+    """An ellipsoid berry in the berry frame: axis along y, top at +b, tip at -b."""
+    m = trimesh.creation.icosphere(subdivisions=3)
+    v = np.asarray(m.vertices) * [a, b, a]
+    asset = BerryAsset(root=tmp_path, id="ell", mesh="mesh.obj",
+                       keypoints_3d={"top": np.array([0.0, b, 0.0]), "tip": np.array([0.0, -b, 0.0])})
+    return asset, v, np.asarray(m.faces)
+
+
+# ---- config ---------------------------------------------------------------------------------
+
+def test_config_defaults_match_the_paper_grid():
+    c = RenderConfig()
+    assert (c.image_size, c.theta.start, c.theta.stop, c.theta.num, c.n_phi) == (256, 0.0, 90.0, 12, 7)
+    assert c.n_views == 84 and c.background == [0, 0, 0] and c.mask_calyx is True
+    assert RenderConfig.from_dict(c.to_dict()) == c
+
+
+@pytest.mark.parametrize("section, field", [
+    ({"samples": 0}, "render.samples"),
+    ({"image_size": 8}, "render.image_size"),
+    ({"theta": {"stop": 120}}, "render.theta.stop"),
+    ({"theta": {"start": 50, "stop": 40}}, "render.theta.stop"),
+    ({"camera": {"distance_m": -1}}, "render.camera.distance_m"),
+    ({"background": [0, 0, 300]}, "render.background"),
+    ({"device": "tpu"}, "render.device"),
+    ({"lighting": {"sun_strength": [5, 1]}}, "render.lighting.sun_strength"),
+    ({"denoise": "yes"}, "render.denoise"),
+    ({"sampels": 16}, "render.sampels"),
+])
+def test_config_out_of_range_names_file_and_field(tmp_path, section, field):
+    path = tmp_path / "straw3d.yaml"
+    path.write_text(yaml.safe_dump({"seed": 1, "render": section}))
+    with pytest.raises(InputError) as e:
+        RenderConfig.from_yaml(path)
+    assert e.value.field == field
+    assert str(path) in str(e.value) and field in str(e.value)
+
+
+def test_config_from_repo_yaml_reads_render_section():
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "configs" / "straw3d.yaml"
+    doc = yaml.safe_load(path.read_text())
+    assert isinstance(doc["seed"], int)
+    assert RenderConfig.from_yaml(path) == RenderConfig.from_dict(doc["render"])
+
+
+# ---- the plan -------------------------------------------------------------------------------
+
+def test_plan_grid_angles_and_cameras(tmp_path):
+    asset, v, _ = ellipsoid_asset(tmp_path)
+    cfg = RenderConfig()
+    views = plan_views(asset, cfg, seed=3, vertices=v)
+    assert len(views) == 84 and [x.view_index for x in views] == list(range(84))
+    thetas = np.array([x.theta_deg for x in views]).reshape(12, 7)
+    assert np.allclose(thetas, np.linspace(0, 90, 12)[:, None])
+    assert np.any(np.isclose(np.linspace(0, 90, 12), 49.0909, atol=1e-3))
+    phis = np.array([x.phi_deg for x in views]).reshape(12, 7)
+    assert np.allclose(phis, phis[0])  # the same 7 in-plane angles at every theta
+    gaps = np.diff(np.sort(phis[0]))
+    assert np.allclose(gaps, 360 / 7) and np.all((phis >= -180) & (phis < 180))
+    target = (asset.top + asset.tip) / 2
+    for x in views:
+        assert np.allclose(x.R_obj2cam, rotation_from_angles(x.phi_deg, x.theta_deg, x.yaw_deg))
+        assert np.allclose(x.R_obj2cam @ target + x.t_obj2cam, [0, 0, 0.30])
+        assert np.allclose(x.direction_cam, x.R_obj2cam @ [0, -1, 0])
+        # The square crop holds the whole projected mesh, with the margin, at 256 px.
+        uv, _ = project(x.K, x.R_obj2cam, x.t_obj2cam, v)
+        lo, hi = uv.min(axis=0), uv.max(axis=0)
+        assert lo.min() > -0.5 and hi.max() < 255.5
+        assert max(hi - lo) == pytest.approx(256 / (1 + 2 * cfg.crop_margin), rel=1e-6)
+        assert x.K[0, 0] == x.K[1, 1]
+
+
+def test_phi_from_exact_keypoints_equals_planned_phi(tmp_path):
+    asset, v, _ = ellipsoid_asset(tmp_path)
+    for x in plan_views(asset, RenderConfig(), seed=11, vertices=v):
+        if x.theta_deg > 89.9:  # tip at the camera: phi undefined
+            continue
+        uv, _ = project(x.K, x.R_obj2cam, x.t_obj2cam, np.stack([asset.top, asset.tip]))
+        assert abs(wrap_deg(phi_from_keypoints(uv[0], uv[1]) - x.phi_deg)) < 1e-6
+        phi, theta, yaw = angles_from_rotation(x.R_obj2cam)
+        assert np.allclose([phi, theta, yaw], [x.phi_deg, x.theta_deg, x.yaw_deg], atol=1e-6)
+
+
+def test_plan_is_deterministic_per_seed_and_differs_between_seeds(tmp_path):
+    asset, v, _ = ellipsoid_asset(tmp_path)
+    cfg = RenderConfig()
+    a = plan_views(asset, cfg, seed=5, vertices=v)
+    b = plan_views(asset, cfg, seed=5, vertices=v)
+    c = plan_views(asset, cfg, seed=6, vertices=v)
+    key = lambda vs: [(x.seed, x.phi_deg, x.yaw_deg, x.K.tobytes(), x.lighting["sun_strength"]) for x in vs]  # noqa: E731
+    assert key(a) == key(b)
+    assert a[0].phi_deg != c[0].phi_deg and all(x.yaw_deg != y.yaw_deg for x, y in zip(a, c))
+    assert len({x.seed for x in a}) == 84  # every view its own recorded seed
+
+
+def test_lighting_in_configured_ranges_and_consistent_frames(tmp_path):
+    asset, v, _ = ellipsoid_asset(tmp_path)
+    cfg = RenderConfig()
+    L = cfg.lighting
+    for x in plan_views(asset, cfg, seed=9, vertices=v):
+        li = x.lighting
+        assert L.sun_elevation_deg[0] <= li["sun_elevation_deg"] <= L.sun_elevation_deg[1]
+        assert L.sun_temperature_k[0] <= li["sun_temperature_k"] <= L.sun_temperature_k[1]
+        assert L.sky_strength[0] <= li["sky_strength"] <= L.sky_strength[1]
+        assert np.allclose(x.R_obj2cam @ li["sun_direction_obj"], li["sun_direction_cam"])
+        assert li["sun_direction_cam"][1] < 0  # from above (image-up is -y)
+
+
+def test_sun_direction_and_blackbody_colour():
+    assert np.allclose(sun_direction_cam(0, 0), [0, 0, -1])  # from behind the camera
+    assert np.allclose(sun_direction_cam(90, 0), [0, -1, 0])  # from image-up
+    assert np.allclose(sun_direction_cam(0, 90), [1, 0, 0])  # from the camera's right
+    warm, white, cold = blackbody_rgb(3000), blackbody_rgb(6600), blackbody_rgb(12000)
+    assert warm[0] == 1.0 and warm[2] < 0.3  # warm: red-dominated
+    assert np.allclose(white, 1.0, atol=0.03)
+    assert cold[2] == 1.0 and cold[0] < 0.8
+
+
+# ---- visibility and depth -------------------------------------------------------------------
+
+def test_ray_cast_hits_sphere_at_known_distance():
+    m = trimesh.creation.icosphere(subdivisions=4, radius=0.02)
+    d = first_hits(np.array([0, 0, -0.3]), np.array([[0, 0, 1.0], [0, 1.0, 0]]), m.vertices, m.faces)
+    assert d[0] == pytest.approx(0.28, abs=2e-4) and np.isinf(d[1])
+
+
+def test_keypoint_visibility_near_side_visible_far_side_hidden(tmp_path):
+    asset, v, f = ellipsoid_asset(tmp_path)
+    R = rotation_from_angles(0.0, 60.0, 0.0)  # tip tilted towards the camera, top away
+    t = np.array([0, 0, 0.3])
+    vis = keypoint_visibility(np.stack([asset.top, asset.tip]), R, t, v, f, tolerance_m=0.001)
+    assert vis.tolist() == [False, True]
+    vis0 = keypoint_visibility(np.stack([asset.top, asset.tip]), rotation_from_angles(0, 0, 0), t, v, f, 0.001)
+    assert vis0.tolist() == [True, True]  # side view: both ends on the silhouette
+
+
+def test_depth_map_matches_ray_cast(tmp_path):
+    asset, v, f = ellipsoid_asset(tmp_path)
+    x = plan_views(asset, RenderConfig(), seed=1, vertices=v)[30]
+    depth = depth_map(x.K, x.R_obj2cam, x.t_obj2cam, v, f, 256)
+    assert (depth > 0).mean() > 0.2
+    centre = -x.R_obj2cam.T @ x.t_obj2cam
+    Kinv = np.linalg.inv(x.K)
+    rng = np.random.default_rng(0)
+    ys, xs = np.nonzero(depth > 0)
+    for i in rng.choice(len(xs), 20, replace=False):
+        ray_cam = Kinv @ [xs[i], ys[i], 1.0]
+        ray = x.R_obj2cam.T @ (ray_cam / np.linalg.norm(ray_cam))
+        dist = first_hits(centre, ray[None], v, f)[0]
+        assert depth[ys[i], xs[i]] == pytest.approx(dist * (ray_cam / np.linalg.norm(ray_cam))[2], abs=1e-6)

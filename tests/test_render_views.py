@@ -1,0 +1,140 @@
+"""Render stage with real bpy: a few Cycles views of the sample berry, checked independently of
+the renderer's own annotation (mask vs. a numpy/OpenCV silhouette, key points vs. projection,
+the camera conversion vs. Blender's own projection)."""
+
+import cv2
+import numpy as np
+import pytest
+
+from straw3d.errors import BerryError
+from straw3d.geometry.camera import project
+from straw3d.geometry.rotations import phi_from_keypoints, wrap_deg
+from straw3d.render.config import RenderConfig
+from straw3d.render.views import composite, render_berry
+
+pytestmark = pytest.mark.blender
+
+META_FIELDS = {"format_version", "berry_id", "view_index", "image_size", "K", "R_obj2cam", "t_obj2cam",
+               "keypoints", "angles_deg", "direction_cam", "seed", "lighting", "calyx_masked", "background"}
+
+
+def silhouette(meta, vertices, faces) -> np.ndarray:
+    """The mesh's silhouette under the stored K, R, t, filled with OpenCV (pixel centres on the grid)."""
+    uv, _ = project(np.array(meta["K"]), np.array(meta["R_obj2cam"]), np.array(meta["t_obj2cam"]), vertices)
+    w, h = meta["image_size"]
+    out = np.zeros((h, w), np.uint8)
+    shift = 8  # sub-pixel vertex positions
+    pts = np.round(uv[faces] * (1 << shift)).astype(np.int32)
+    for tri in pts:  # one call per triangle: a single fillPoly of all of them fills even-odd
+        cv2.fillConvexPoly(out, tri, 255, lineType=cv2.LINE_8, shift=shift)
+    return out
+
+
+def iou(a, b):
+    a, b = a > 0, b > 0
+    return (a & b).sum() / (a | b).sum()
+
+
+def test_samples_carry_every_json_field(rendered_plain):
+    r = rendered_plain
+    assert [s.meta["view_index"] for s in r.samples] == [v.view_index for v in r.views]
+    for s, v in zip(r.samples, r.views):
+        assert set(s.meta) >= META_FIELDS
+        assert s.key == f"ycb_012__{v.view_index:03d}"
+        assert s.rgb.shape == (256, 256, 3) and s.rgb.dtype == np.uint8
+        assert s.mask.shape == (256, 256) and set(np.unique(s.mask)) <= {0, 255}
+        assert s.meta["image_size"] == [256, 256] and s.meta["seed"] == v.seed
+        assert np.allclose(s.meta["direction_cam"], np.array(s.meta["R_obj2cam"]) @ [0, -1, 0])
+        assert s.meta["calyx_masked"] is False and s.meta["background"] == [0, 0, 0]
+        # Background pixels (away from the anti-aliased edge) are exactly the background colour.
+        far = cv2.dilate(s.mask, np.ones((5, 5), np.uint8)) == 0
+        assert far.any() and np.all(s.rgb[far] == 0)
+    assert r.info["device"]["device"] == "CPU"
+    assert r.info["progress_calls"][-1] == (len(r.views), len(r.views))
+
+
+def test_keypoints_equal_projected_3d_keypoints(rendered_plain):
+    r = rendered_plain
+    for s in r.samples:
+        m = s.meta
+        uv, _ = project(np.array(m["K"]), np.array(m["R_obj2cam"]), np.array(m["t_obj2cam"]),
+                        np.stack([r.asset.top, r.asset.tip]))
+        stored = np.array([m["keypoints"]["top"][:2], m["keypoints"]["tip"][:2]])
+        assert np.abs(stored - uv).max() <= 0.5
+
+
+def test_mask_equals_mesh_silhouette(rendered_plain):
+    r = rendered_plain
+    for s in r.samples:
+        sil = silhouette(s.meta, r.mesh.vertices, r.mesh.faces)
+        assert iou(s.mask, sil) >= 0.95, s.key
+        assert (s.mask > 0).sum() > 0.2 * s.mask.size  # the berry fills the crop
+
+
+def test_calyx_mask_is_inside_silhouette_and_smaller(rendered_plain, rendered_calyx):
+    smaller = 0
+    for plain, masked in zip(rendered_plain.samples, rendered_calyx.samples):
+        assert masked.meta["calyx_masked"] is True
+        sil = silhouette(masked.meta, rendered_calyx.mesh.vertices, rendered_calyx.mesh.faces)
+        grown = cv2.dilate(sil, np.ones((3, 3), np.uint8))
+        assert ((masked.mask > 0) & (grown == 0)).sum() <= 0.002 * (masked.mask > 0).sum()
+        assert (masked.mask > 0).sum() <= (plain.mask > 0).sum() * 1.002
+        smaller += (masked.mask > 0).sum() < 0.97 * (plain.mask > 0).sum()
+        # Masked calyx pixels are background colour in the image.
+        hole = (plain.mask > 0) & (cv2.dilate(masked.mask, np.ones((5, 5), np.uint8)) == 0)
+        assert np.all(masked.rgb[hole] == 0)
+    assert smaller >= 1  # the calyx is in view at least in the side views
+
+
+def test_visible_keypoints_lie_on_fruit_pixels(rendered_plain):
+    n_visible = 0
+    for s in rendered_plain.samples:
+        near_fruit = cv2.dilate(s.mask, np.ones((5, 5), np.uint8))  # within 2 px
+        for name in ("top", "tip"):
+            u, v, vis = s.meta["keypoints"][name]
+            if vis:
+                n_visible += 1
+                assert near_fruit[int(round(v)), int(round(u))] == 255, (s.key, name)
+    assert n_visible >= 4
+
+
+def test_phi_from_stored_keypoints_equals_stored_phi(rendered_plain):
+    checked = 0
+    for s in rendered_plain.samples:
+        if s.meta["angles_deg"]["theta"] > 89.9:  # tip at the camera: phi undefined
+            continue
+        kp = s.meta["keypoints"]
+        assert abs(wrap_deg(phi_from_keypoints(kp["top"], kp["tip"]) - s.meta["angles_deg"]["phi"])) < 1e-6
+        checked += 1
+    assert checked >= 3
+
+
+def test_opencv_to_blender_round_trip_against_bpy_projection(rendered_plain):
+    r = rendered_plain
+    pts = r.info["probe_points"]
+    for rec, v in zip(r.info["views"], r.views):
+        ours, _ = project(v.K, v.R_obj2cam, v.t_obj2cam, pts)
+        assert np.abs(np.array(rec["probe_uv"]) - ours).max() <= 0.05
+
+
+def test_composite_uses_configured_background():
+    rgba = np.zeros((4, 4, 4), np.float32)
+    rgba[1:3, 1:3] = [1.0, 0.0, 0.0, 1.0]
+    rgba[0, 0] = [1.0, 1.0, 1.0, 0.5]
+    rgb, mask = composite(rgba, [0, 0, 255])
+    assert rgb[1, 1].tolist() == [255, 0, 0] and rgb[3, 3].tolist() == [0, 0, 255]
+    assert rgb[0, 0].tolist() == [128, 128, 255] and mask[0, 0] == 255 and mask[3, 3] == 0
+
+
+def test_bad_calyx_labels_and_view_indices_fail_before_blender(sample_berry_dir, tmp_path):
+    import shutil
+
+    from straw3d.berries.asset import load_berry
+
+    copy = tmp_path / "ycb_012"
+    shutil.copytree(sample_berry_dir, copy)
+    np.save(copy / "calyx_faces.npy", np.array([0, 10**7]))
+    with pytest.raises(BerryError, match="ycb_012.*calyx face indices"):
+        render_berry(load_berry(copy, verify_hash=False), RenderConfig(), seed=1)
+    with pytest.raises(ValueError, match="view indices"):
+        render_berry(sample_berry_dir, RenderConfig(), seed=1, view_indices=[84])

@@ -1,0 +1,60 @@
+"""Model structure: torchvision-compatible VGG16 names, ImageNet file loading, hourglass outputs."""
+
+import math
+
+import pytest
+import torch
+
+from straw3d.errors import InputError
+from straw3d.train.hourglass import StackedHourglass, heatmap_loss
+from straw3d.train.vgg import DirectionRegressor, ThetaRegressor, load_imagenet_features, vgg16_features
+
+# torchvision.models.vgg16().features: conv layers at these indices (13 convs, ReLUs, 5 pools).
+TORCHVISION_VGG16_CONVS = [0, 2, 5, 7, 10, 12, 14, 17, 19, 21, 24, 26, 28]
+
+
+def test_vgg16_feature_names_match_torchvision():
+    f = vgg16_features()
+    assert len(f) == 31
+    expected = {f"{i}.{p}" for i in TORCHVISION_VGG16_CONVS for p in ("weight", "bias")}
+    assert set(f.state_dict()) == expected
+    assert f[0].weight.shape == (64, 3, 3, 3) and f[28].weight.shape == (512, 512, 3, 3)
+
+
+def test_imagenet_weight_file_loads_by_torchvision_names(tmp_path):
+    src = vgg16_features()
+    state = {f"features.{k}": v for k, v in src.state_dict().items()}
+    state["classifier.0.weight"] = torch.zeros(2, 2)  # a full torchvision file also has the classifier
+    path = tmp_path / "vgg16.pth"
+    torch.save(state, path)
+    model = ThetaRegressor(width=1.0)
+    digest = load_imagenet_features(model.features, path)
+    assert len(digest) == 16
+    assert torch.equal(model.features[28].weight, src[28].weight)
+    with pytest.raises(InputError, match="do not match VGG16 at width 1"):
+        load_imagenet_features(ThetaRegressor(width=0.125).features, path)
+    torch.save({"other.weight": torch.zeros(1)}, tmp_path / "bad.pth")
+    with pytest.raises(InputError, match="no 'features"):
+        load_imagenet_features(vgg16_features(), tmp_path / "bad.pth")
+    with pytest.raises(InputError, match="not found"):
+        load_imagenet_features(vgg16_features(), tmp_path / "missing.pth")
+
+
+def test_regressor_output_ranges():
+    torch.manual_seed(0)
+    th = ThetaRegressor(width=0.125, hidden=16)(torch.rand(3, 3, 64, 64), torch.rand(3, 4))
+    assert th.shape == (3,) and float(th.min()) >= 0.0 and float(th.max()) <= math.pi / 2
+    v = DirectionRegressor(width=0.125, hidden=16)(torch.rand(3, 3, 64, 64))
+    assert torch.allclose(v.norm(dim=1), torch.ones(3), atol=1e-5)
+
+
+def test_hourglass_gives_one_heatmap_pair_per_stack_at_quarter_resolution():
+    m = StackedHourglass(n_stacks=3, channels=16, depth=2)
+    outs = m(torch.rand(2, 3, 64, 64))
+    assert len(outs) == 3 and all(o.shape == (2, 2, 16, 16) for o in outs)
+    hm = m.predict(torch.rand(1, 3, 64, 64))
+    assert hm.shape == (3, 1, 2, 16, 16) and float(hm.min()) >= 0.0 and float(hm.max()) <= 1.0
+    # Intermediate supervision: every stack's output receives gradient.
+    loss = heatmap_loss(outs, torch.rand(2, 2, 16, 16))
+    loss.backward()
+    assert all(h.weight.grad is not None and float(h.weight.grad.abs().sum()) > 0 for h in m.heads)
