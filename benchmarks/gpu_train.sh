@@ -7,16 +7,27 @@
 #   benchmarks/gpu_train.sh                 # GPU machine: paper-size models, time-capped
 #   TINY=1 benchmarks/gpu_train.sh          # the same steps at toy size, to check it on a CPU
 #
-# Environment: OUT (default build/gpu_train), PY (default .venv/bin/python), KP_S / REG_S (training
-# time caps in seconds), N_BERRIES, SEED. Everything it makes goes under OUT; the report is
-# OUT/report/report.md. Paste the printed figures, with the card, into benchmarks/results/train.md.
+# Environment: OUT (default build/gpu_train), PY (default .venv/bin/python, else python3), KP_S /
+# REG_S (training time caps in seconds), N_BERRIES, SEED, DATASET (an already rendered dataset:
+# skips synthesis and rendering -- the GPU machines have torch but no bpy, so render here with
+# `DATASET_ONLY=1 benchmarks/gpu_train.sh`, carry OUT/dataset, and pass DATASET=... there).
+# Everything it makes goes under OUT; the report is OUT/report/report.md. Paste the printed
+# figures, with the card, into benchmarks/results/train.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-PY=${PY:-.venv/bin/python}
+if [[ -z "${PY:-}" ]]; then
+  if [[ -x .venv/bin/python ]]; then PY=.venv/bin/python; else PY=python3; fi
+fi
 OUT=${OUT:-build/gpu_train}
 SEED=${SEED:-0}
 S3D=("$PY" -m straw3d)
+# Training and evaluation only need torch, numpy, OpenCV, PIL, matplotlib and tqdm: call that
+# command group alone, so a machine without bpy/trimesh (the GPU image) can run it.
+TRAIN_CLI=("$PY" -c 'import argparse, sys
+from straw3d.commands import train as t
+p = argparse.ArgumentParser(prog="straw3d"); t.register(p.add_subparsers())
+a = p.parse_args(); sys.exit(a.func(a))')
 
 if [[ "${TINY:-0}" == 1 ]]; then
   N_BERRIES=${N_BERRIES:-4}; FOLDS=2; THETA_NUM=3; N_PHI=2; SAMPLES=2
@@ -39,7 +50,8 @@ print("torch", torch.__version__, "cuda:", torch.cuda.is_available(),
 EOF
 
 t0=$(date +%s)
-if [[ ! -f "$OUT/dataset/manifest.json" ]]; then
+DATA=${DATASET:-$OUT/dataset}
+if [[ ! -f "$DATA/manifest.json" ]]; then
   "${S3D[@]}" synth-berries "$N_BERRIES" --out "$OUT/berries" --seed "$SEED" --faces 3000 --texture-px 512 --overwrite
   cat > "$OUT/render.yaml" <<EOF
 render:
@@ -50,21 +62,23 @@ EOF
   "${S3D[@]}" render "$OUT"/berries/*/ --out "$OUT/dataset" --config "$OUT/render.yaml" --seed "$SEED" \
     --device "$([[ $DEVICE == cpu ]] && echo cpu || echo auto)" --overwrite
 fi
-"${S3D[@]}" splits "$OUT/dataset" --folds "$FOLDS" --seed "$SEED" --overwrite
+if [[ "${DATASET_ONLY:-0}" == 1 ]]; then echo "dataset in $DATA"; exit 0; fi
+if [[ -n "${DATASET:-}" ]]; then mkdir -p "$OUT/data"; cp -r "$DATASET/." "$OUT/data/"; DATA=$OUT/data; fi
+"${TRAIN_CLI[@]}" splits "$DATA" --folds "$FOLDS" --seed "$SEED" --overwrite
 t1=$(date +%s)
 echo "dataset: $((t1 - t0)) s"
 
 rm -rf "$OUT/runs"
-"${S3D[@]}" train keypoints --data "$OUT/dataset" --fold 0 --out "$OUT/runs/keypoints" --preset "$PRESET" \
+"${TRAIN_CLI[@]}" train keypoints --data "$DATA" --fold 0 --out "$OUT/runs/keypoints" --preset "$PRESET" \
   --seed "$SEED" --device "$DEVICE" --set "${KP_SET[@]}"
-"${S3D[@]}" train theta --data "$OUT/dataset" --fold 0 --out "$OUT/runs/theta" --preset "$PRESET" \
+"${TRAIN_CLI[@]}" train theta --data "$DATA" --fold 0 --out "$OUT/runs/theta" --preset "$PRESET" \
   --seed "$SEED" --device "$DEVICE" --set "${REG_SET[@]}"
-"${S3D[@]}" train baseline --data "$OUT/dataset" --fold 0 --out "$OUT/runs/baseline" --preset "$PRESET" \
+"${TRAIN_CLI[@]}" train baseline --data "$DATA" --fold 0 --out "$OUT/runs/baseline" --preset "$PRESET" \
   --seed "$SEED" --device "$DEVICE" --set "${REG_SET[@]}"
 t2=$(date +%s)
 echo "training: $((t2 - t1)) s"
 
-"${S3D[@]}" evaluate --data "$OUT/dataset" --runs "$OUT"/runs/* --out "$OUT/report" --device "$DEVICE"
+"${TRAIN_CLI[@]}" evaluate --data "$DATA" --runs "$OUT"/runs/* --out "$OUT/report" --device "$DEVICE"
 echo "total: $(( $(date +%s) - t0 )) s"
 echo "==== $OUT/report/report.md ===="
 cat "$OUT/report/report.md"

@@ -42,6 +42,7 @@ def run(n_berries: int, workers: int, berries: Path, render: dict, seed: int, ke
     result = {"workers": workers, "berries": n_berries, "views": report.n_samples, "wall_s": wall,
               "stages_s": report.stage_seconds, "views_per_s": report.n_samples / wall,
               "render_views_per_s": report.n_samples / report.stage_seconds["render"]}
+    print(f"RESULT {json.dumps(result)}", flush=True)
     if keep:
         shutil.rmtree(keep / f"w{workers}", ignore_errors=True)
         shutil.move(str(out), keep / f"w{workers}")

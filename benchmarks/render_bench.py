@@ -58,17 +58,20 @@ def variants(base: RenderConfig) -> list[Variant]:
     tuned_paths.max_bounces, tuned_paths.diffuse_bounces, tuned_paths.glossy_bounces = (
         base.max_bounces, base.diffuse_bounces, base.glossy_bounces)
     small_tex = dataclasses.replace(tuned_paths, texture_max_px=base.texture_max_px)
+    undenoised = dataclasses.replace(base, samples=16, denoise=False)
+    oidn_default = {"denoising_prefilter": "ACCURATE", "denoising_quality": "HIGH"}
     return [
         Variant("a_naive_512_crop", naive_cfg, BLENDER_DEFAULT_OVERRIDES, naive_framing=True),
         Variant("b_direct_256", naive_cfg, BLENDER_DEFAULT_OVERRIDES),
-        Variant("c_+persistent", naive_cfg, {k: v for k, v in BLENDER_DEFAULT_OVERRIDES.items()
-                                             if not k.startswith("render.")}),
+        Variant("c_+persistent_data", naive_cfg, {k: v for k, v in BLENDER_DEFAULT_OVERRIDES.items()
+                                                  if not k.startswith("render.")}),
         Variant("d_+light_paths", tuned_paths, {}),
         Variant("e_+texture_1024", small_tex, {}),
-        Variant("f_optimised(config)", base, {}),
-        Variant("g_optimised+denoise", dataclasses.replace(base, denoise=True), {}),
-        Variant("h_8spp+denoise", dataclasses.replace(base, samples=8, denoise=True), {}),
-        Variant("i_optimised_diffuse", dataclasses.replace(base, material="diffuse"), {}),
+        Variant("f_16spp_adaptive0.02", undenoised, {}),
+        Variant("g_16spp+oidn_default", dataclasses.replace(undenoised, denoise=True), oidn_default),
+        Variant("h_4spp+oidn_default", dataclasses.replace(base, samples=4, denoise=True), oidn_default),
+        Variant("i_optimised(config)", base, {}),
+        Variant("j_diffuse_material", dataclasses.replace(base, material="diffuse"), {}),
     ]
 
 

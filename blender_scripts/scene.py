@@ -319,6 +319,16 @@ def rss_mb() -> float:
 
 
 def peak_rss_mb() -> float:
-    import resource
+    """Peak resident set size of this process, MiB (Linux VmHWM).
 
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    Not getrusage's ru_maxrss: Linux keeps that across fork/exec, so a worker started from a big
+    parent would report the parent's size.
+    """
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")

@@ -13,15 +13,18 @@ render:
   # The paper's rig: Olympus E-5 (Four Thirds), 45 mm lens, ~30 cm from the berry.
   camera: {focal_mm: 45.0, sensor_width_mm: 17.3, width_px: 3264, height_px: 2448, distance_m: 0.30}
   crop_margin: 0.08
-  # Cycles (CPU by default); speed/quality measured in benchmarks/results/render.md.
-  samples: 16
+  # Cycles (CPU by default); speed/quality measured in benchmarks/results/render.md:
+  # 4 samples + OpenImageDenoise (fast network, no prefilter) beat 16 samples undenoised.
+  samples: 4
   adaptive: true
   adaptive_threshold: 0.02
   max_bounces: 3
   diffuse_bounces: 2
   glossy_bounces: 1
-  denoise: false
+  denoise: true
   denoiser: OPENIMAGEDENOISE
+  denoise_prefilter: NONE
+  denoise_quality: FAST
   material: principled
   roughness: 0.35
   texture_max_px: 1024

@@ -42,22 +42,24 @@ def detect_background(rgb: np.ndarray) -> str:
 def backdrop_model(rgb: np.ndarray, border_mask: np.ndarray) -> np.ndarray:
     """Per-channel quadratic in (x, y) fitted to the border pixels: the backdrop everywhere."""
     h, w = rgb.shape[:2]
-    yy, xx = np.mgrid[0:h, 0:w]
-    x, y = xx / w - 0.5, yy / h - 0.5
+    ys, xs = np.nonzero(border_mask)
+    step = max(1, len(ys) // 20000)  # a few thousand border pixels determine six coefficients
+    ys, xs = ys[::step], xs[::step]
+    x, y = xs / w - 0.5, ys / h - 0.5
     A = np.stack([np.ones_like(x), x, y, x * x, y * y, x * y], axis=-1)
-    sel = border_mask
-    # Picks and fruit can reach the border: a robust first pass drops outliers from the fit.
+    gx = (np.arange(w) / w - 0.5)[None, :]
+    gy = (np.arange(h) / h - 0.5)[:, None]
     out = np.empty(rgb.shape, np.float32)
     for ch in range(3):
-        v = rgb[..., ch].astype(np.float64)
-        keep = sel.copy()
+        v = rgb[ys, xs, ch].astype(np.float64)
+        keep = np.ones(len(v), bool)
+        # Picks and fruit can reach the border: a robust second pass drops them from the fit.
         for _ in range(2):
             coef, *_ = np.linalg.lstsq(A[keep], v[keep], rcond=None)
-            model = A @ coef
-            resid = np.abs(v - model)
-            thr = max(6.0, 3.0 * float(np.median(resid[keep])) * 1.4826)
-            keep = sel & (resid < thr)
-        out[..., ch] = model
+            resid = np.abs(v - A @ coef)
+            keep = resid < max(6.0, 3.0 * 1.4826 * float(np.median(resid[keep])))
+        c = coef
+        out[..., ch] = c[0] + c[1] * gx + c[2] * gy + c[3] * gx * gx + c[4] * gy * gy + c[5] * gx * gy
     return out
 
 

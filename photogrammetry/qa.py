@@ -66,11 +66,13 @@ def _sheet_png(mesh, cameras, images, picks, stats_lines, rc) -> bytes:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(len(picks), 2, figsize=(6.4, 2.4 * len(picks) + 1.2), squeeze=False)
+    fig, axes = plt.subplots(len(picks), 2, figsize=(6.4, 3.2 * len(picks) + 1.2), squeeze=False)
     for row, i in enumerate(picks):
-        render, _ = rc.render(cameras[i], background=(255, 255, 255))
-        for col, (im, title) in enumerate(((images[i], f"photo {getattr(cameras[i], 'name', i)}"),
-                                            (render, "reconstruction, same camera"))):
+        render, hit = rc.render(cameras[i], background=(255, 255, 255))
+        # The berry fills a small part of a 30 cm photo: show the same crop of both.
+        y0, y1, x0, x1 = _crop_box(hit, margin=0.25)
+        for col, (im, title) in enumerate(((np.asarray(images[i])[y0:y1, x0:x1], f"photo {getattr(cameras[i], 'name', i)}"),
+                                            (render[y0:y1, x0:x1], "reconstruction, same camera"))):
             ax = axes[row, col]
             ax.imshow(np.asarray(im))
             ax.set_title(title, fontsize=7)
@@ -81,6 +83,17 @@ def _sheet_png(mesh, cameras, images, picks, stats_lines, rc) -> bytes:
     fig.savefig(buf, format="png", dpi=110)
     plt.close(fig)
     return buf.getvalue()
+
+
+def _crop_box(hit: np.ndarray, margin: float) -> tuple[int, int, int, int]:
+    h, w = hit.shape
+    if not hit.any():
+        return 0, h, 0, w
+    ys, xs = np.nonzero(hit)
+    side = max(ys.max() - ys.min(), xs.max() - xs.min()) * (1 + 2 * margin) + 1
+    cy, cx = (ys.max() + ys.min()) / 2, (xs.max() + xs.min()) / 2
+    y0, x0 = int(max(0, cy - side / 2)), int(max(0, cx - side / 2))
+    return y0, int(min(h, y0 + side)), x0, int(min(w, x0 + side))
 
 
 def qa_report(out_dir, mesh: trimesh.Trimesh, cameras, images, stats: dict, masks=None, sheet_views: int = 4,

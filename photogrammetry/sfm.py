@@ -22,7 +22,7 @@ import numpy as np
 
 from photogrammetry.cameras import Camera
 from photogrammetry.photos import PhotoSet
-from straw3d.errors import BerryError
+from straw3d.errors import BerryError, InputError
 
 log = logging.getLogger(__name__)
 
@@ -36,8 +36,9 @@ UNDISTORT_MIN_SHIFT_PX = 0.1
 class SfmOptions:
     seed: int = 0
     num_threads: int = -1
-    max_num_features: int = 8192
-    max_image_size: int = 2048
+    # Exhaustive CPU matching costs features^2 per pair: 4096 took minutes for 80 photos.
+    max_num_features: int = 2048
+    max_image_size: int = 1024  # SIFT runs on photos downscaled to this (keypoints are rescaled)
     # A berry fills a fraction of the frame and its achenes are low-contrast: COLMAP's default
     # peak threshold (0.0067) leaves a few hundred features on it, too few across 15-25 deg turns.
     peak_threshold: float = 0.002
@@ -49,6 +50,8 @@ class SfmOptions:
     min_num_matches: int = 15
     guided_matching: bool = True
     abs_pose_min_num_inliers: int = 15
+    init_min_tri_angle: float = 16.0
+    init_image_ids: tuple[int, int] | None = None
     # DSP-SIFT and affine shapes match better across the large viewpoint changes of a turntable.
     domain_size_pooling: bool = False
     estimate_affine_shape: bool = False
@@ -57,6 +60,9 @@ class SfmOptions:
     # registered (measured: 2/28). Map with the EXIF intrinsics fixed, then refine focal length
     # and distortion once in a final bundle adjustment over all photos.
     refine_intrinsics_during_mapping: bool = False
+    mapping_attempts: int = 4
+    # Tripod cameras are level to about a degree; a depth-reversed model is tens of degrees off.
+    max_level_residual_deg: float = 5.0
     refine_intrinsics_at_end: bool = False  # measured on the rig: f drifted 23 %, k to -2.8
 
 
@@ -72,12 +78,14 @@ class SfmResult:
     distortion_k: float
     timings: dict = field(default_factory=dict)
     model_dir: Path | None = None
+    level_residual_deg: float = float("nan")
 
     def summary(self) -> dict:
         return {"registered": len(self.registered), "photos": len(self.registered) + len(self.unregistered),
                 "unregistered": self.unregistered, "points": int(len(self.points)),
                 "mean_reprojection_error_px": float(self.mean_reproj_error_px), "models": self.num_models,
-                "distortion_k": float(self.distortion_k), "timings_s": self.timings}
+                "distortion_k": float(self.distortion_k), "level_residual_deg": self.level_residual_deg,
+                "timings_s": self.timings}
 
 
 def _colmap_cx(c_straw3d: float) -> float:
@@ -103,12 +111,30 @@ def cameras_from_reconstruction(rec) -> tuple[list[Camera], float]:
     return out, (float(np.mean(ks)) if ks else 0.0)
 
 
+def level_residual_deg(cams: list[Camera]) -> float:
+    """How far the cameras are from all being level about one common axis, degrees (max).
+
+    A turntable (or any tripod session) keeps each camera's x axis perpendicular to the
+    vertical: the x axes then span a plane, whose normal is the smallest singular vector of
+    their stack; the residual is the largest angle between an x axis and that plane.
+    """
+    X = np.array([c.R[0] for c in cams])
+    if len(X) < 3:
+        return 0.0
+    axis = np.linalg.svd(X, full_matrices=False)[2][-1]
+    return float(np.degrees(np.arcsin(np.clip(np.abs(X @ axis).max(), 0.0, 1.0))))
+
+
 def run_sfm(photos: PhotoSet, mask_dir, work_dir, berry_id: str, options: SfmOptions | None = None) -> SfmResult:
     """Reconstruct the cameras of a berry's photos. Raises :class:`BerryError` when fewer than
     ``min_registered_fraction`` of the photos register."""
     import pycolmap
 
     opt = options or SfmOptions()
+    missing = [n for n in photos.names if not (Path(mask_dir) / (n + ".png")).is_file()]
+    if missing:  # COLMAP would only log it and extract nothing from those photos
+        raise InputError(Path(mask_dir) / (missing[0] + ".png"), f"mask missing for {len(missing)} photo(s): "
+                         "compute masks (photogrammetry.masks.compute_masks) before SfM")
     work = Path(work_dir)
     work.mkdir(parents=True, exist_ok=True)
     db = work / "database.db"
@@ -159,23 +185,48 @@ def run_sfm(photos: PhotoSet, mask_dir, work_dir, berry_id: str, options: SfmOpt
     pipe.mapper.init_min_num_inliers = opt.init_min_num_inliers
     pipe.mapper.random_seed = int(opt.seed)
     pipe.mapper.abs_pose_min_num_inliers = opt.abs_pose_min_num_inliers
+    pipe.mapper.init_min_tri_angle = opt.init_min_tri_angle
+    if opt.init_image_ids:
+        pipe.init_image_id1, pipe.init_image_id2 = (int(i) for i in opt.init_image_ids)
     free = opt.refine_intrinsics_during_mapping
     pipe.mapper.abs_pose_refine_focal_length = free
     pipe.mapper.abs_pose_refine_extra_params = free
     pipe.ba_refine_focal_length = free
     pipe.ba_refine_extra_params = free
-    sparse = work / "sparse"
-    sparse.mkdir(exist_ok=True)
-    models = pycolmap.incremental_mapping(db, photos.root, sparse, options=pipe)
-    timings["mapping"] = time.perf_counter() - t
-
     n = len(photos.names)
+    # Through a 45 mm lens at 30 cm the cameras are nearly affine, and a depth-reversed
+    # ("Necker") model can fit the photos almost as well as the true one (measured: all 28
+    # photos registered at 0.83 px with rotations 77 deg off). A turntable gives a test that
+    # needs no ground truth -- every camera's x axis is level, i.e. perpendicular to one common
+    # axis -- so mapping is retried with other seeds (features and matches are kept) until a
+    # model passes it, and the most level model is kept.
+    attempts = []
+    for attempt in range(max(1, opt.mapping_attempts)):
+        pycolmap.set_random_seed(int(opt.seed) + attempt)
+        pipe.random_seed = pipe.mapper.random_seed = int(opt.seed) + attempt
+        sparse = work / f"sparse_{attempt}"
+        sparse.mkdir(exist_ok=True)
+        models = pycolmap.incremental_mapping(db, photos.root, sparse, options=pipe)
+        if not models:
+            attempts.append((models, None, np.inf))
+            continue
+        best = max(models, key=lambda k: models[k].num_reg_images())
+        tilt = level_residual_deg(cameras_from_reconstruction(models[best])[0])
+        attempts.append((models, best, tilt))
+        log.info("berry %s: mapping attempt %d: %d/%d registered, cameras level to %.1f deg", berry_id, attempt,
+                 models[best].num_reg_images(), n, tilt)
+        if models[best].num_reg_images() >= opt.min_registered_fraction * n and tilt <= opt.max_level_residual_deg:
+            break
+    # Most photos first, then the most level model.
+    models, best_id, tilt = min(attempts, key=lambda a: (-(a[0][a[1]].num_reg_images() if a[0] else 0), a[2]))
+    timings["mapping"] = time.perf_counter() - t
+    timings["mapping_attempts"] = len(attempts)
+
     if not models:
         raise BerryError(berry_id, f"0 of {n} photos registered: structure from motion found no model. Likely "
                          f"cause: too few features matched on the fruit (blurred or weakly textured photos, masks "
                          f"that miss the berry, or too little overlap between neighbouring photos: use ~80 photos, "
                          f"a turn of at most ~15 degrees between them)")
-    best_id = max(models, key=lambda k: models[k].num_reg_images())
     rec = models[best_id]
     if opt.refine_intrinsics_at_end and not opt.refine_intrinsics_during_mapping:
         t = time.perf_counter()
@@ -205,7 +256,10 @@ def run_sfm(photos: PhotoSet, mask_dir, work_dir, berry_id: str, options: SfmOpt
     rec.write(model_dir)
     res = SfmResult(cameras=cams, registered=registered, unregistered=unregistered, points=pts, point_colors=cols,
                     mean_reproj_error_px=float(rec.compute_mean_reprojection_error()), num_models=len(models),
-                    distortion_k=k, timings=timings, model_dir=model_dir)
+                    distortion_k=k, timings=timings, model_dir=model_dir, level_residual_deg=float(tilt))
+    if tilt > opt.max_level_residual_deg:
+        log.warning("berry %s: no mapping attempt gave level cameras (best %.1f deg > %.1f): the model may be "
+                    "depth-reversed; check qa/sheet.png", berry_id, tilt, opt.max_level_residual_deg)
     log.info("berry %s: %d/%d photos registered, %d points, %.2f px mean reprojection error",
              berry_id, len(registered), n, len(pts), res.mean_reproj_error_px)
     return res

@@ -80,7 +80,8 @@ def bbox_from_masks(masks, cameras) -> np.ndarray:
 
 
 def hull_field(masks, cameras, bbox, resolution: int, outlier_views: int = 0,
-               guide: tuple[np.ndarray, np.ndarray, float] | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+               guide: tuple[np.ndarray, np.ndarray, float] | None = None,
+               distances: list[np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray, float]:
     """(field (nx, ny, nz) float32 metres, positive inside; grid origin (3,); voxel size) over ``bbox``.
 
     The grid is cubic (the voxel size is the box's longest side / ``resolution``). With
@@ -90,7 +91,8 @@ def hull_field(masks, cameras, bbox, resolution: int, outlier_views: int = 0,
 
     ``guide`` is a coarser field (field, origin, voxel) of the same masks and cameras: only the
     voxels within two coarse voxels of its surface are projected; the others take its
-    (interpolated) value, whose sign cannot be wrong that far from the surface.
+    (interpolated) value, whose sign cannot be wrong that far from the surface. ``distances``
+    are the masks' :func:`silhouette_distance` maps, when already computed.
     """
     if not 0 <= outlier_views < len(cameras) - 1:
         raise InputError(None, f"outlier_views must be in [0, {len(cameras) - 2}], got {outlier_views}")
@@ -114,8 +116,8 @@ def hull_field(masks, cameras, bbox, resolution: int, outlier_views: int = 0,
         smallest[~near] = g[~near, None]
         active = active[near]
     band = _ACTIVE_BAND_VOXELS * voxel
-    for m, cam in zip(masks, cameras):
-        sd = silhouette_distance(m)
+    for vi, (m, cam) in enumerate(zip(masks, cameras)):
+        sd = distances[vi] if distances is not None else silhouette_distance(m)
         Xa = X[active]
         Xc = Xa @ cam.R.T.astype(np.float32) + cam.t.astype(np.float32)
         z = Xc[:, 2]
@@ -176,12 +178,13 @@ def visual_hull(masks, cameras, bbox=None, resolution: int = 128, coarse_resolut
     ``coarse_resolution`` so that the full ``resolution`` is spent on the object.
     """
     loose = bbox_from_masks(masks, cameras) if bbox is None else np.asarray(bbox, float)
-    coarse = hull_field(masks, cameras, loose, coarse_resolution, outlier_views)
+    sds = [silhouette_distance(m) for m in masks]
+    coarse = hull_field(masks, cameras, loose, coarse_resolution, outlier_views, distances=sds)
     if not (coarse[0] > 0).any():
         raise InputError(None, "the visual hull is empty: the silhouettes do not intersect (wrong cameras or masks?)")
     if bbox is None:
         bbox = occupied_bbox(*coarse, pad_voxels=2.0)
-    field, origin, voxel = hull_field(masks, cameras, bbox, resolution, outlier_views, guide=coarse)
+    field, origin, voxel = hull_field(masks, cameras, bbox, resolution, outlier_views, guide=coarse, distances=sds)
     mesh = field_to_mesh(field, origin, voxel)
     mesh.metadata["voxel_size"] = voxel
     mesh.metadata["bbox"] = np.asarray(bbox).tolist()

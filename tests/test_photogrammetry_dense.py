@@ -308,3 +308,25 @@ def test_dense_surface_names_bad_input(ycb_views):
         refine_surface(trimesh.creation.icosphere(radius=0.02), images[:2], cams[:3])
     with pytest.raises(InputError, match="one of each"):
         bake_texture(trimesh.creation.icosphere(radius=0.02), images[:2], masks[:3], cams[:3])
+
+
+# --- the virtual rig's capture (bpy: sunlight, picks, JPEG) with its ground-truth cameras --------
+
+def test_dense_surface_of_a_rig_capture_meets_issue_4_accuracy(captured_photos, tmp_path):
+    from photogrammetry.cameras import load_cameras_json
+    from photogrammetry.masks import compute_masks
+
+    truth = captured_photos / "ground_truth"
+    cams = load_cameras_json(truth / "cameras.json")
+    true = trimesh.load(truth / json.loads((truth / "capture.json").read_text())["mesh"], force="mesh", process=False)
+    compute_masks([captured_photos / c.name for c in cams], tmp_path / "masks", "auto", "ycb")
+    images = [cv2.cvtColor(cv2.imread(str(captured_photos / c.name)), cv2.COLOR_BGR2RGB) for c in cams]
+    masks = [cv2.imread(str(tmp_path / "masks" / f"{c.name}.png"), cv2.IMREAD_GRAYSCALE) > 127 for c in cams]
+    mesh = clean_mesh(dense_surface(images, masks, cams, resolution=128), target_faces=20000)
+    length = berry_length(true)
+    cd = chamfer_distance(mesh, true)
+    # Measured 2026-12-13: 0.32 % and 0.988 (the hull alone: 0.44 % and 1.033, outside 3 %).
+    assert cd < 0.01 * length, f"Chamfer {cd * 1e3:.3f} mm vs length {length * 1e3:.1f} mm"
+    assert abs(volume_ratio(mesh, true) - 1.0) < 0.03
+    # The picks (several cm long, below the berry) are not part of it: at most a 1 mm stub.
+    assert mesh.bounds[0, 2] > true.bounds[0, 2] - 0.02 * length

@@ -167,10 +167,12 @@ def test_sfm_registers_every_rendered_photo_accurately(captured_photos, captured
     assert res.mean_reproj_error_px < 1.0
     truth = load_cameras_json(captured_photos / "ground_truth" / "cameras.json")
     rep = compare_cameras(res.cameras, truth)
-    # 28 small views (512x384, ~26 degree turns): measured 3-4 % mean. The 1 % target is for
-    # the rig's real session size (80 photos at 1024x768, benchmarks/reconstruct_bench.py).
-    assert rep["centre_error_rel_mean"] < 0.06, rep
-    assert rep["rotation_error_deg_mean"] < 3.0, rep
+    assert res.level_residual_deg < 5.0  # not a depth-reversed model
+    # 30 small views (640x480, 24 degree turns). The 1 % is for the rig's real session
+    # size (80 photos at 1024x768: benchmarks/reconstruct_bench.py, measured 0.34 % mean).
+    assert rep["centre_error_rel_mean"] < 0.02, rep
+    assert rep["centre_error_rel_max"] < 0.05, rep
+    assert rep["rotation_error_deg_max"] < 3.0, rep
 
 
 def test_middlebury_temple_registers_and_matches_calibration(tmp_path):

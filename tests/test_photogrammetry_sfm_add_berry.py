@@ -42,14 +42,15 @@ def test_add_berry_builds_a_loadable_asset_close_to_the_truth(captured_photos, t
     meta = yaml.safe_load((berries / "ycb_virtual" / "berry.yaml").read_text())
     pg = meta["photogrammetry"]
     assert pg["scale"]["method"] == "camera_distance" and pg["scale"]["value_m"] == 0.30
-    assert pg["registered"] == pg["photos"] == 28
-    assert json.loads((berries / "ycb_virtual" / "qa" / "qa.json").read_text())["registered"] == 28
+    assert pg["registered"] == pg["photos"] == 30
+    assert json.loads((berries / "ycb_virtual" / "qa" / "qa.json").read_text())["registered"] == 30
+    assert (berries / "ycb_virtual" / "qa" / "sheet.png").is_file()
     gt = qa["ground_truth"]
-    print("add-berry on the 28-view capture:", json.dumps({k: gt[k] for k in ("surface",)}),
+    print("add-berry on the 30-view capture:", json.dumps({k: gt[k] for k in ("surface",)}),
           "centre error rel mean", gt["cameras"]["centre_error_rel_mean"])
     # Scale from the rig's nominal 0.30 m distance: the true distances vary by the tripod jitter.
     assert abs(gt["surface"]["scale_error_rel"]) < 0.03
-    assert gt["surface"]["chamfer_rel_length"] < 0.03  # measured 1.9 % on 28 small views
+    assert gt["surface"]["chamfer_rel_length"] < 0.03  # measured 1.2-1.9 % on 28 views at 512x384
     length = np.linalg.norm(asset.top - asset.tip)
     assert 0.03 < length < 0.07  # the YCB berry is ~5 cm long
 
@@ -90,7 +91,7 @@ def test_no_exif_falls_back_and_says_so(tmp_path, captured_photos):
             im.load()
             im.save(tmp_path / "p" / n, quality=95)  # Pillow drops EXIF unless asked to keep it
     ps = check_photos(tmp_path / "p")
-    assert ps.focal_source == "fallback" and ps.focal_px == pytest.approx(1.2 * 512)
+    assert ps.focal_source == "fallback" and ps.focal_px == pytest.approx(1.2 * 640)
     assert ps.warnings and "no EXIF focal length" in ps.warnings[0] and names[0] in ps.warnings[0]
 
 
@@ -110,7 +111,7 @@ def test_failed_reconstruction_names_berry_count_and_cause(tmp_path, captured_ph
     # Every third photo of the lower ring and a few of the upper one: ~80 degree turns, far too
     # little overlap for structure from motion.
     names = sorted(p.name for p in captured_photos.glob("*.jpg"))
-    _copy_photos(captured_photos, tmp_path / "p", names[0:14:3] + names[14:28:5])
+    _copy_photos(captured_photos, tmp_path / "p", names[0:15:3] + names[15:30:5])
     with pytest.raises(BerryError, match=r"berry 'sparse'.*of 8 photos registered.*[Ll]ikely cause"):
         add_berry(tmp_path / "p", "sparse", tmp_path / "berries")
     _assert_nothing_written(tmp_path / "berries")

@@ -121,7 +121,8 @@ def test_broken_berries_are_retried_once_reported_and_the_others_complete(tmp_pa
     assert "failed in the last build" in (out / "README.md").read_text()
 
 
-def test_killed_build_resumes_with_every_sample_exactly_once(tmp_path, tiny_berries_src):
+@pytest.mark.parametrize("kill_when", ["mid_render", "after_first_commit"])
+def test_killed_build_resumes_with_every_sample_exactly_once(tmp_path, tiny_berries_src, kill_when):
     berries = copy_berries(tiny_berries_src, tmp_path / "berries")
     from fixtures.pipeline import TINY_RENDER
 
@@ -129,24 +130,34 @@ def test_killed_build_resumes_with_every_sample_exactly_once(tmp_path, tiny_berr
     cfg_file.write_text(yaml.safe_dump({"seed": 5, "render": TINY_RENDER,
                                         "build": {"berries": str(berries), "out": str(tmp_path / "ds"), "workers": 1}}))
     out = tmp_path / "ds"
+
+    def moment_reached():
+        if kill_when == "mid_render":  # Blender has written a view of the first berry, nothing is committed
+            log = out / "logs" / "b0.log"
+            return log.exists() and "Saved:" in log.read_text()
+        return bool(list((out / "state").glob("*.json")))  # one berry done, the next in flight
+
     proc = subprocess.Popen([sys.executable, "-m", "straw3d", "build", "--config", str(cfg_file), "--no-progress"],
                             cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    # Kill the whole process group (driver, job process, Blender) once one berry is committed and
-    # the next is in flight.
     deadline = time.time() + 240
-    while time.time() < deadline and not list((out / "state").glob("*.json")):
+    while time.time() < deadline and not moment_reached():
         assert proc.poll() is None, "the build ended before it could be killed"
         time.sleep(0.05)
+    # The whole process group: the driver, the job process and Blender.
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
-    assert time.time() < deadline, "no berry was committed within 240 s"
+    assert time.time() < deadline, f"the build did not reach {kill_when} within 240 s"
     committed = sorted(p.stem for p in (out / "state").glob("*.json"))
-    assert 1 <= len(committed) < 3 and not (out / "manifest.json").exists()
+    assert len(committed) < 3 and not (out / "manifest.json").exists()
+    if kill_when == "after_first_commit":
+        assert len(committed) >= 1
 
     rerun = _cli("build", "--config", str(cfg_file), "--no-progress", timeout=300)
     assert rerun.returncode == 0, rerun.stdout + rerun.stderr
     for b in committed:  # what was finished before the kill is not rendered again
         assert _attempt_headers(out, b) == 1
+    if kill_when == "mid_render":  # the berry killed mid-render was rendered again, once
+        assert _attempt_headers(out, "b0") == 2
     keys = _manifest_keys(out)
     assert sorted(keys) == sorted(f"b{i}__{v:03d}" for i in range(3) for v in range(VIEWS))
     counted = []

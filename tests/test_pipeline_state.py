@@ -118,3 +118,15 @@ def test_command_line_values_override_the_config(tmp_path):
     assert (cfg.workers, cfg.out, cfg.seed, cfg.render.samples) == (2, tmp_path / "o2", 5, 2)
     with pytest.raises(InputError, match="render.samples"):
         BuildConfig.from_dict({"render": {"samples": 0}, "build": {"berries": "b", "out": "o"}})
+
+
+def test_shipped_configs_load_and_the_synthetic_one_is_straw3d_sized():
+    from pathlib import Path
+
+    repo = Path(__file__).resolve().parents[1]
+    default = BuildConfig.from_yaml(repo / "configs" / "straw3d.yaml")
+    synthetic = BuildConfig.from_yaml(repo / "configs" / "straw3d-synthetic.yaml")
+    assert synthetic.synthetic.n * synthetic.render.n_views == 10668
+    # The synthetic dataset is rendered exactly as the default one (its render section is a copy).
+    assert synthetic.render.to_dict() == default.render.to_dict() and synthetic.seed == default.seed
+    assert default.out != synthetic.out and default.berries != synthetic.berries

@@ -2,6 +2,8 @@
 the renderer's own annotation (mask vs. a numpy/OpenCV silhouette, key points vs. projection,
 the camera conversion vs. Blender's own projection)."""
 
+from pathlib import Path
+
 import cv2
 import numpy as np
 import pytest
@@ -138,3 +140,25 @@ def test_bad_calyx_labels_and_view_indices_fail_before_blender(sample_berry_dir,
         render_berry(load_berry(copy, verify_hash=False), RenderConfig(), seed=1)
     with pytest.raises(ValueError, match="view indices"):
         render_berry(sample_berry_dir, RenderConfig(), seed=1, view_indices=[84])
+
+
+def test_depth_member_matches_mask_and_keypoint_depth(rendered_calyx, rendered_plain):
+    r = rendered_calyx
+    for s, v in zip(r.samples, r.views):
+        assert s.depth is not None and s.depth.dtype == np.float32 and s.depth.shape == (256, 256)
+        assert np.all(s.depth[s.mask == 0] == 0)
+        inner = cv2.erode(s.mask, np.ones((3, 3), np.uint8)) > 0
+        assert np.all(s.depth[inner] > 0)
+        u, vv, vis = s.meta["keypoints"]["tip"]
+        if vis:  # the visible tip's pixel shows the surface at (about) the tip's depth
+            z_tip = (v.R_obj2cam @ r.asset.tip + v.t_obj2cam)[2]
+            assert s.depth[int(round(vv)), int(round(u))] == pytest.approx(z_tip, abs=0.003)
+    assert all(s.depth is None for s in rendered_plain.samples)  # write_depth off: no member
+
+
+@pytest.mark.skipif(any(Path(p).exists() for p in ("/dev/nvidia0", "/dev/dri/renderD128")),
+                    reason="a GPU is present: 'gpu' would succeed")
+def test_device_gpu_without_a_gpu_fails_naming_the_berry(sample_berry_dir):
+    with pytest.raises(BerryError, match="ycb_012.*no GPU"):
+        render_berry(sample_berry_dir, RenderConfig.from_dict({"samples": 1}), seed=1, device="gpu",
+                     view_indices=[0])

@@ -103,7 +103,7 @@ def test_evaluation_writes_every_table_and_plot(trained_runs, train_dataset, tmp
     assert all(t["median_ms"] > 0 for t in res["timing"])
     md = (out / "report.md").read_text()
     for needed in ("Table I", "e_top", "trivial", "not grouped by berry", "theta regressor", "baseline",
-                   "numerical sqrt_complement (calibrated params)", "7.61", "8.6", "12.18", "Inference time",
+                   "numerical sqrt_complement (calibrated params)", "7.61", "8.60", "12.18", "Inference time",
                    "GTX 1080 Ti"):
         assert needed in md, needed
     for png in ("epsilon_distribution.png", "epsilon_per_theta.png", "keypoint_errors.png"):

@@ -42,10 +42,16 @@ def test_imagenet_weight_file_loads_by_torchvision_names(tmp_path):
 
 def test_regressor_output_ranges():
     torch.manual_seed(0)
-    th = ThetaRegressor(width=0.125, hidden=16)(torch.rand(3, 3, 64, 64), torch.rand(3, 4))
+    with torch.no_grad():
+        th, v = _regress()
     assert th.shape == (3,) and float(th.min()) >= 0.0 and float(th.max()) <= math.pi / 2
-    v = DirectionRegressor(width=0.125, hidden=16)(torch.rand(3, 3, 64, 64))
     assert torch.allclose(v.norm(dim=1), torch.ones(3), atol=1e-5)
+
+
+def _regress():
+    th = ThetaRegressor(width=0.125, hidden=16)(torch.rand(3, 3, 64, 64), torch.rand(3, 4))
+    v = DirectionRegressor(width=0.125, hidden=16)(torch.rand(3, 3, 64, 64))
+    return th, v
 
 
 def test_hourglass_gives_one_heatmap_pair_per_stack_at_quarter_resolution():

@@ -49,7 +49,10 @@ def load_manifest(dataset_dir) -> dict:
 
 def manifest_hash(dataset_dir) -> str:
     """sha256 of manifest.json: it lists every shard's sha256, so it pins the whole dataset."""
-    return hashlib.sha256((Path(dataset_dir) / "manifest.json").read_bytes()).hexdigest()
+    path = Path(dataset_dir) / "manifest.json"
+    if not path.exists():
+        raise InputError(path, "no manifest.json: is this a Straw3D dataset folder (`straw3d render`)?")
+    return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
 def shard_paths(dataset_dir, berry_ids: Iterable[str] | None = None) -> list[Path]:

@@ -87,7 +87,8 @@ def build_dataset(cfg: BuildConfig, progress: bool = True, pythonpath: list[str]
     out = Path(cfg.out)
     report = BuildReport(dataset_dir=out)
     if cfg.photos is None and cfg.synthetic is None and not cfg.berries.is_dir():
-        raise InputError(cfg.berries, "berries folder does not exist (expected berries/<id>/berry.yaml)",
+        raise InputError(cfg.berries, "berries folder does not exist (expected <folder>/<id>/berry.yaml): make "
+                         "assets with `straw3d import-mesh` or `straw3d synth-berries`, or give --photos",
                          field="build.berries")
     with state.build_lock(out):
         state.clear_staging(out)

@@ -78,7 +78,7 @@ class RenderConfig:
     n_phi: int = 7
     camera: CameraConfig = field(default_factory=CameraConfig)
     crop_margin: float = 0.08  # fraction of the berry's projected extent left free on each side
-    samples: int = 16
+    samples: int = 4
     max_bounces: int = 3
     diffuse_bounces: int = 2
     glossy_bounces: int = 1

@@ -14,6 +14,7 @@ import numpy as np
 
 from straw3d import seeds
 from straw3d.berries.asset import BerryAsset
+from straw3d.errors import BerryError
 from straw3d.geometry import camera as cam
 from straw3d.geometry.rotations import direction_from_rotation, rotation_from_angles, wrap_deg
 from straw3d.render.config import RenderConfig
@@ -99,8 +100,8 @@ def plan_views(asset: BerryAsset, config: RenderConfig, seed: int, vertices=None
             t = cam.look_at_translation(R, target, rig.distance_m)
             uv, z = cam.project(K_full, R, t, vertices)
             if np.any(z <= 0):
-                raise ValueError(f"berry {asset.id}: mesh reaches behind the camera at distance "
-                                 f"{rig.distance_m} m; increase render.camera.distance_m")
+                raise BerryError(asset.id, f"the mesh reaches behind the camera at {rig.distance_m} m: "
+                                           "is it in metres? Otherwise increase render.camera.distance_m")
             left, top, size = cam.square_crop_box(uv, margin=config.crop_margin)
             K = cam.crop_intrinsics(K_full, left, top, size, config.image_size)
             views.append(ViewSpec(

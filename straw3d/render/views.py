@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import tempfile
 from pathlib import Path
 
@@ -33,13 +34,14 @@ WORKER_MODULE = "blender_scripts.render_views"
 KEYPOINT_NAMES = ("top", "tip")
 
 
-def render_berry(berry_dir, config: RenderConfig, seed: int, device: str | None = "auto", view_indices=None,
+def render_berry(berry_dir, config: RenderConfig, seed: int, device: str | None = None, view_indices=None,
                  log_path=None, progress=None, info: dict | None = None, probe_points=None) -> list[Sample]:
     """Render and annotate the views of the berry asset in ``berry_dir`` (or a loaded BerryAsset).
 
     ``seed`` is the dataset seed (each view derives its own, stored in ``meta["seed"]``);
     ``view_indices`` renders a subset of the ``config.n_views`` planned views (same plan, same
-    annotations); ``device`` auto|cpu|gpu (None: ``config.device``); ``progress(n_done, n_total)``
+    annotations); ``device`` auto|cpu|gpu (None: ``config.device``, default auto);
+    ``progress(n_done, n_total)``
     is called as views finish; the worker's output goes to ``log_path``. ``info``, when given, is
     filled with the worker's report (device used, seconds per view, RSS, and Blender's own
     projection of ``probe_points``, see :func:`render_views`).
@@ -58,7 +60,10 @@ def render_berry(berry_dir, config: RenderConfig, seed: int, device: str | None 
     if holdout.size and (holdout.min() < 0 or holdout.max() >= len(rmesh.faces)):
         raise BerryError(asset.id, f"calyx face indices ({asset.calyx_faces}) reach outside the mesh's "
                                    f"{len(rmesh.faces)} faces: was the mesh re-exported after the labels?")
-    rgba, report = render_views(rmesh, views, config, device=device or config.device, holdout_faces=holdout,
+    device = device or config.device
+    if device not in ("auto", "cpu", "gpu"):
+        raise ValueError(f"device must be auto, cpu or gpu, got {device!r}")
+    rgba, report = render_views(rmesh, views, config, device=device, holdout_faces=holdout,
                                 log_path=log_path, progress=progress, berry_id=asset.id,
                                 probe_points=probe_points)
     log.info("berry %s: %d views on %s in %.1f s (%.2f s/view), worker peak RSS %.0f MiB", asset.id,
@@ -128,7 +133,9 @@ def render_views(rmesh: RenderMesh, views: list[ViewSpec], config: RenderConfig,
             report = run_blender_script(WORKER_MODULE, job, timeout_s=config.worker_timeout_s,
                                         threads=config.threads or None, log_path=log_path, poll=poll)
         except BlenderWorkerError as e:
-            raise BerryError(berry_id, f"rendering failed: {e}") from e
+            # Lead with the worker's own exception line (e.g. "RuntimeError: ... no GPU"), then the log.
+            errors = [ln for ln in str(e).splitlines() if re.match(r"^\w+(Error|Exception): ", ln)]
+            raise BerryError(berry_id, f"rendering failed: {errors[-1] if errors else 'see log'}\n{e}") from e
         images = [read_rgba(rec["image"]) for rec in report["views"]] if read_images else []
     return images, report
 

@@ -27,7 +27,7 @@ def write_figures(result: dict, out_dir) -> dict:
 
     fig, ax = plt.subplots(figsize=(9, 0.6 * len(methods) + 1.8))
     data = [[r["epsilon"][m] for r in rows] for m in methods]
-    ax.boxplot(data, vert=False, showmeans=True, meanline=False, widths=0.6,
+    ax.boxplot(data, orientation="horizontal", showmeans=True, meanline=False, widths=0.6,
                medianprops={"color": "C3", "linewidth": 2},
                meanprops={"marker": "D", "markerfacecolor": "C0", "markeredgecolor": "C0", "markersize": 5})
     ax.set_yticks(range(1, len(methods) + 1), methods, fontsize=8)
@@ -103,8 +103,8 @@ def markdown(result: dict) -> str:
         "| | e_top [px] | e_tip [px] | e_φ [deg] |", "|---|---|---|---|",
         f"| ours: stacked hourglass | {_ms(t['e_top'])} | {_ms(t['e_tip'])} | {_ms(t['e_phi'])} |",
         f"| ours: trivial (mean training key point) | {_ms(tr['e_top'])} | {_ms(tr['e_tip'])} | – |",
-        f"| paper (its data) | {paper['e_top_px'][0]} ± {paper['e_top_px'][1]} | "
-        f"{paper['e_tip_px'][0]} ± {paper['e_tip_px'][1]} | {paper['e_phi_deg'][0]} ± {paper['e_phi_deg'][1]} |",
+        f"| paper (its data) | {paper['e_top_px'][0]:.2f} ± {paper['e_top_px'][1]:.2f} | "
+        f"{paper['e_tip_px'][0]:.2f} ± {paper['e_tip_px'][1]:.2f} | {paper['e_phi_deg'][0]:.2f} ± {paper['e_phi_deg'][1]:.2f} |",
         "", "Errors in pixels of the 256 × 256 image; key points decoded as the argmax of the pixel-wise "
         "maximum over the stacks' heatmaps with log-parabola sub-pixel refinement.", "",
         f"## Orientation error ε = acos(V_pred · V_gt) [deg], {result['epsilon_common_n']} views every method saw", "",

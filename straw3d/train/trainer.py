@@ -190,10 +190,15 @@ def train(kind: str, data_dir, fold: int, out_dir, preset: str = "paper", seed: 
               "fold": fold_info, "dataset": str(data_dir.resolve()), "dataset_manifest_sha256": mhash,
               "init_weights": init, "versions": _versions(), "device": describe_device(dev),
               "history": history, "train_s": elapsed, "status": "training"}
-    atomic.write_json(run_path, record)
     if start_epoch >= cfg["epochs"]:
-        log.info("%s: already trained for %d epochs", out, cfg["epochs"])
+        log.info("%s: already trained for %d epochs", out, start_epoch)
+        record.update(status=rec.get("status", "done"), epochs_done=start_epoch)
+        atomic.write_json(run_path, record)
+        if not (out / "model.pt").exists():
+            with atomic.atomic_path(out / "model.pt") as tmp:
+                torch.save(model.state_dict(), tmp)
         return out
+    atomic.write_json(run_path, record)
 
     ds = _make_data(kind, cfg, data_dir, fold_info["train_berries"], seed)
     status = "done"
@@ -219,7 +224,10 @@ def train(kind: str, data_dir, fold: int, out_dir, preset: str = "paper", seed: 
             torch.save({"model": model.state_dict(), "optimizer": opt.state_dict(), "epoch": epoch}, tmp)
         record.update(history=history, train_s=round(elapsed, 2))
         atomic.write_json(run_path, record)
-        if cfg.get("max_train_s") and elapsed >= cfg["max_train_s"] and epoch + 1 < cfg["epochs"]:
+        # Stop before an epoch that would end past the limit (judged by the mean epoch so far),
+        # so a run with a limit finishes within it rather than one epoch after.
+        mean_epoch = elapsed / len(history)
+        if cfg.get("max_train_s") and elapsed + mean_epoch > cfg["max_train_s"] and epoch + 1 < cfg["epochs"]:
             status = f"stopped at the time limit ({cfg['max_train_s']} s) after {epoch + 1} epochs"
             log.warning("%s: %s", out, status)
             break
