@@ -30,7 +30,7 @@ from photogrammetry.photos import check_photos
 from photogrammetry.sfm import SfmOptions, run_sfm, undistort
 from straw3d import atomic
 from straw3d.berries.asset import load_berry, validate_id, write_berry_yaml
-from straw3d.errors import BerryError, InputError
+from straw3d.errors import InputError
 
 log = logging.getLogger(__name__)
 

@@ -119,8 +119,10 @@ def check_photos(root, min_photos: int = MIN_PHOTOS, focal_px: float | None = No
         p = root / n
         try:
             with Image.open(p) as im:
-                # load() decodes every byte: a truncated JPEG fails here, not inside COLMAP.
-                ImageFile.LOAD_TRUNCATED_IMAGES = False
+                # load() decodes every byte: a truncated JPEG fails here, not inside COLMAP
+                # (unless someone set ImageFile.LOAD_TRUNCATED_IMAGES, which we refuse to honour).
+                if ImageFile.LOAD_TRUNCATED_IMAGES:
+                    raise OSError("Pillow is set to accept truncated images; cannot check this photo")
                 im.load()
                 sizes[n] = im.size
         except (OSError, SyntaxError, ValueError) as e:

@@ -48,7 +48,9 @@ class SfmOptions:
     # inliers to start, 15 matches per pair) were tuned for buildings.
     init_min_num_inliers: int = 50
     min_num_matches: int = 15
-    guided_matching: bool = True
+    # Guided matching doubled the matching time for no gain (40 views at 640x480: 0.84 % -> 0.67 %
+    # centre error without it).
+    guided_matching: bool = False
     abs_pose_min_num_inliers: int = 15
     init_min_tri_angle: float = 16.0
     init_image_ids: tuple[int, int] | None = None

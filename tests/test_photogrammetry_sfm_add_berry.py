@@ -35,7 +35,8 @@ def _assert_nothing_written(berries):
 @pytest.mark.slow
 def test_add_berry_builds_a_loadable_asset_close_to_the_truth(captured_photos, tmp_path):
     berries = tmp_path / "berries"
-    opt = AddBerryOptions(resolution=96, target_faces=8000, texture_size=512, num_threads=-1)
+    # One thread: COLMAP's multi-threaded mapping varies run to run (measured Chamfer 1.0-2.2 %).
+    opt = AddBerryOptions(resolution=96, target_faces=8000, texture_size=512, num_threads=1)
     qa = add_berry(captured_photos, "ycb_virtual", berries, opt)
     asset = load_berry(berries / "ycb_virtual")  # verifies the content hash too
     assert [p.name for p in berries.iterdir()] == ["ycb_virtual"]

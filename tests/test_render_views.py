@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
+from fixtures.render import RENDER_TEST_SEED
 from straw3d.errors import BerryError
 from straw3d.geometry.camera import project
 from straw3d.geometry.rotations import phi_from_keypoints, wrap_deg
@@ -162,3 +163,15 @@ def test_device_gpu_without_a_gpu_fails_naming_the_berry(sample_berry_dir):
     with pytest.raises(BerryError, match="ycb_012.*no GPU"):
         render_berry(sample_berry_dir, RenderConfig.from_dict({"samples": 1}), seed=1, device="gpu",
                      view_indices=[0])
+
+
+def test_same_seed_renders_identical_pixels_whatever_the_subset_or_order(rendered_plain, sample_berry_dir):
+    """Cycles' seed comes from each view's seed: a view renders the same wherever it falls in a job
+    (resumed runs and parallel executors render arbitrary subsets)."""
+    r = rendered_plain
+    again = render_berry(sample_berry_dir, r.config, RENDER_TEST_SEED, view_indices=[83, 12])
+    by_index = {s.meta["view_index"]: s for s in r.samples}
+    for s in again:
+        first = by_index[s.meta["view_index"]]
+        assert np.array_equal(s.rgb, first.rgb) and np.array_equal(s.mask, first.mask)
+        assert s.meta == first.meta
