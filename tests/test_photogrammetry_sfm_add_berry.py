@@ -51,7 +51,7 @@ def test_add_berry_builds_a_loadable_asset_close_to_the_truth(captured_photos, t
           "centre error rel mean", gt["cameras"]["centre_error_rel_mean"])
     # Scale from the rig's nominal 0.30 m distance: the true distances vary by the tripod jitter.
     assert abs(gt["surface"]["scale_error_rel"]) < 0.03
-    assert gt["surface"]["chamfer_rel_length"] < 0.03  # measured 1.2-1.9 % on 28 views at 512x384
+    assert gt["surface"]["chamfer_rel_length"] < 0.03  # measured 2.3 % here (1.0-2.2 % with threads)
     length = np.linalg.norm(asset.top - asset.tip)
     assert 0.03 < length < 0.07  # the YCB berry is ~5 cm long
 
