@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from photogrammetry import mesh_metrics
 from photogrammetry.cameras import Camera
 
 
@@ -37,21 +38,13 @@ class Similarity:
 
 
 def umeyama(src, dst, with_scale: bool = True) -> Similarity:
-    """Least-squares similarity mapping points ``src`` (N, 3) onto ``dst`` (N, 3), N >= 3."""
-    src, dst = np.asarray(src, float), np.asarray(dst, float)
-    if src.shape != dst.shape or src.ndim != 2 or src.shape[1] != 3 or len(src) < 3:
-        raise ValueError(f"need two (N>=3, 3) point sets of equal shape, got {src.shape} and {dst.shape}")
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    xs, xd = src - mu_s, dst - mu_d
-    cov = xd.T @ xs / len(src)
-    U, D, Vt = np.linalg.svd(cov)
-    S = np.eye(3)
-    if np.linalg.det(U) * np.linalg.det(Vt) < 0:
-        S[2, 2] = -1.0
-    R = U @ S @ Vt
-    var_s = (xs**2).sum() / len(src)
-    s = float(np.trace(np.diag(D) @ S) / var_s) if with_scale else 1.0
-    return Similarity(s=s, R=R, t=mu_d - s * R @ mu_s)
+    """Least-squares similarity mapping points ``src`` (N, 3) onto ``dst`` (N, 3), N >= 3.
+
+    A :class:`Similarity` around :func:`photogrammetry.mesh_metrics.umeyama` (the one
+    implementation of Umeyama 1991).
+    """
+    s, R, t = mesh_metrics.umeyama(src, dst, with_scale=with_scale)
+    return Similarity(s=s, R=R, t=t)
 
 
 def rotation_angle_deg(Ra, Rb) -> float:
