@@ -54,7 +54,8 @@ build:
   out: build/straw3d
   executor: local        # local worker processes, or ray (with address: an existing cluster)
   address: null
-  workers: 2             # berries rendered at once; Blender threads = cores / workers
+  workers: 1             # berries rendered at once; Blender threads = cores / workers. On 2 cores one
+                         # 2-thread worker beat two 1-thread workers (4.49 vs 4.02 views/s, BENCHMARKS.md)
   retries: 1             # a failing berry is tried once more, then reported
   timeout_s: 3600        # one berry's job (reconstruct or render 84 views)
   reconstruct: {}        # keyword options for add_berry, e.g. {background: white}

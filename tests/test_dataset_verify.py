@@ -191,5 +191,22 @@ def test_soft_mask_and_unmasked_background(ellipsoid_dataset):
     problems = verify_dataset(ellipsoid_dataset)
     assert f"shards/{SHARD0}: {KEY1}: mask has values other than 0 and 255: [128]" in problems, problems
     assert f"shards/{SHARD0}: {KEY1}: mask is empty" in problems, problems
-    assert f"shards/{SHARD0}: ellipsoid_a__002: 256 rgb pixels more than 2 px from the mask are not the " \
+    assert f"shards/{SHARD0}: ellipsoid_a__002: 256 rgb pixels outside the mask are not the " \
            f"background colour [0, 0, 0]" in problems, problems
+
+
+def test_a_single_fringe_pixel_next_to_the_mask_is_caught(ellipsoid_dataset):
+    import cv2
+
+    def change(key, members):
+        if key == KEY1:
+            mask = cv2.imdecode(np.frombuffer(members["mask.png"], np.uint8), cv2.IMREAD_UNCHANGED)
+            rgb = cv2.imdecode(np.frombuffer(members["rgb.png"], np.uint8), cv2.IMREAD_UNCHANGED)
+            ring = (cv2.dilate(mask, np.ones((3, 3), np.uint8)) > 0) & (mask == 0)
+            v, u = np.argwhere(ring)[0]
+            rgb[v, u] = 40  # one anti-aliased-looking pixel touching the fruit
+            members["rgb.png"] = cv2.imencode(".png", rgb)[1].tobytes()
+        return members
+    _rewrite(ellipsoid_dataset, SHARD0, change)
+    assert verify_dataset(ellipsoid_dataset) == [
+        f"shards/{SHARD0}: {KEY1}: 1 rgb pixels outside the mask are not the background colour [0, 0, 0]"]

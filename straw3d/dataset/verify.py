@@ -12,7 +12,6 @@ import numbers
 from collections import Counter
 from pathlib import Path
 
-import cv2
 import numpy as np
 from tqdm import tqdm
 
@@ -34,8 +33,6 @@ MATRIX_TOL = 1e-6            # orthonormality, R vs. angles, direction vs. R and
 PHI_TOL_DEG = 0.1            # phi from exact key points vs. stored phi (exact up to float error)
 PHI_MIN_SEPARATION_PX = 8.0  # below this the key-point phi is too ill-conditioned to compare
 PHI_MAX_THETA_DEG = 89.0     # at theta -> 90 phi is undefined
-BACKGROUND_BAND_PX = 2       # anti-aliased band around the mask exempt from the background check
-BACKGROUND_STRAY_FRACTION = 1e-3  # of the image: faint fringe pixels allowed beyond that band
 
 
 def _array(meta, name, shape):
@@ -74,15 +71,10 @@ def check_sample(sample: Sample, keypoints_3d: dict | None = None) -> list[str]:
     if not (isinstance(bg, list) and len(bg) == 3 and all(_is_int(v) and 0 <= v <= 255 for v in bg)):
         out.append(f"background {bg!r} is not [r, g, b] in 0..255")
     elif sample.mask.shape == (h, w):
-        # Pixels with partial fruit coverage (alpha < 0.5, so outside the mask) are anti-aliased
-        # over the background, and faint fringes of thin features (sepal edges next to a masked
-        # calyx) reach a few pixels past the mask. Beyond a 2-px band only a handful may differ:
-        # many more means the background was not masked or the mask does not match the image.
-        near = cv2.dilate(sample.mask, np.ones((2 * BACKGROUND_BAND_PX + 1,) * 2, np.uint8)) > 0
-        bad = int(np.any(sample.rgb[~near] != np.asarray(bg, np.uint8), axis=-1).sum())
-        if bad > BACKGROUND_STRAY_FRACTION * h * w:
-            out.append(f"{bad} rgb pixels more than {BACKGROUND_BAND_PX} px from the mask are not the "
-                       f"background colour {bg}")
+        # The renderer sets every pixel outside the mask to the background colour exactly.
+        bad = int(np.any(sample.rgb[sample.mask == 0] != np.asarray(bg, np.uint8), axis=-1).sum())
+        if bad:
+            out.append(f"{bad} rgb pixels outside the mask are not the background colour {bg}")
     if not isinstance(m["calyx_masked"], bool):
         out.append(f"calyx_masked {m['calyx_masked']!r} is not true/false")
     if not isinstance(m["lighting"], dict):

@@ -156,6 +156,9 @@ def composite(rgba: np.ndarray, background) -> tuple[np.ndarray, np.ndarray]:
     rgb = rgba[..., :3] * a + bg * (1.0 - a)
     rgb8 = np.clip(np.round(rgb * 255.0), 0, 255).astype(np.uint8)
     mask = np.where(rgba[..., 3] >= 0.5, 255, 0).astype(np.uint8)
+    # Masked means masked: every pixel outside the mask is exactly the background colour, so no
+    # anti-aliased fringe (or a sepal edge bleeding past a held-out calyx) leaks into training.
+    rgb8[mask == 0] = np.asarray(background, dtype=np.uint8)
     return rgb8, mask
 
 
