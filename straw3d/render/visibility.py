@@ -10,32 +10,19 @@ from __future__ import annotations
 
 import numpy as np
 
+from straw3d.berries.keypoints import ray_hits
 
-def first_hits(origin, directions, vertices, faces, eps: float = 1e-12) -> np.ndarray:
-    """Distance along each unit ray to its nearest triangle (inf where none): Moeller-Trumbore.
 
-    Vectorised over all triangles per ray; fine for a few rays against ~10^5 faces.
+def first_hits(origin, directions, vertices, faces) -> np.ndarray:
+    """Distance along each ray to its nearest triangle (inf where none).
+
+    One ray caster serves the project: :func:`straw3d.berries.keypoints.ray_hits`.
     """
-    o = np.asarray(origin, dtype=float)
-    tri = np.asarray(vertices, dtype=float)[np.asarray(faces)]
-    v0 = tri[:, 0]
-    e1 = tri[:, 1] - v0
-    e2 = tri[:, 2] - v0
-    s = o - v0
-    q = np.cross(s, e1)
-    out = np.full(len(directions), np.inf)
+    out = np.full(len(np.atleast_2d(directions)), np.inf)
     for k, d in enumerate(np.atleast_2d(np.asarray(directions, dtype=float))):
-        p = np.cross(d, e2)
-        det = np.einsum("ij,ij->i", e1, p)
-        ok = np.abs(det) > eps
-        inv = np.zeros_like(det)
-        inv[ok] = 1.0 / det[ok]
-        u = np.einsum("ij,ij->i", s, p) * inv
-        v = (q @ d) * inv
-        t = np.einsum("ij,ij->i", e2, q) * inv
-        hit = ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0)
-        if hit.any():
-            out[k] = t[hit].min()
+        hits = ray_hits(origin, d, np.asarray(vertices), np.asarray(faces))
+        if len(hits):
+            out[k] = hits[0]
     return out
 
 
