@@ -58,16 +58,10 @@ def splits_hash(splits: dict) -> str:
 
 
 def dataset_berries(dataset_dir) -> list[str]:
-    """Berry ids of a dataset, from its manifest (``berries``), else from its sample keys."""
-    from straw3d.dataset.torch_data import load_manifest
+    """Berry ids of a dataset, from its manifest's ``berries``."""
+    from straw3d.dataset.manifest import load_manifest
 
-    manifest = load_manifest(dataset_dir)
-    berries = manifest.get("berries")
-    if isinstance(berries, dict):
-        return sorted(berries)
-    if isinstance(berries, list) and berries:
-        return sorted(b["id"] if isinstance(b, dict) else str(b) for b in berries)
-    return sorted({key.rsplit("__", 1)[0] for key in manifest.get("samples", {})})
+    return sorted(b["id"] for b in load_manifest(dataset_dir)["berries"])
 
 
 def write_splits(dataset_dir, k: int = DEFAULT_FOLDS, seed: int = 0, overwrite: bool = False) -> dict:

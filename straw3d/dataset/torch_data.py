@@ -1,7 +1,7 @@
 """PyTorch datasets over Straw3D shards (issue 3, "a PyTorch streaming dataset").
 
 Shards are plain tar files (docs/dataset_format.md): PNG and JSON members only, decoded with
-PIL and ``json`` -- nothing is ever unpickled. Two datasets share one encoder:
+the dataset stage's reader (straw3d.dataset.shards) -- nothing is ever unpickled. Two datasets share one encoder:
 
 * :class:`ShardStream` (``IterableDataset``): streams shards, split across DataLoader workers,
   with a seeded shuffle of the shard order and a seeded shuffle buffer; for datasets that do
@@ -18,18 +18,16 @@ Gaussian targets for (top, tip), ``keypoints`` (2, 2) (u, v) in pixels of the st
 from __future__ import annotations
 
 import hashlib
-import io
-import json
-import tarfile
 from pathlib import Path
 from typing import Iterable, Iterator
 
 import numpy as np
 import torch
-from PIL import Image
 from torch.utils.data import Dataset, IterableDataset, get_worker_info
 
+from straw3d.dataset.manifest import MANIFEST
 from straw3d.dataset.sample import Sample
+from straw3d.dataset.shards import iter_shard
 from straw3d.errors import InputError
 from straw3d.seeds import derive_seed
 
@@ -37,21 +35,11 @@ KEYPOINT_NAMES = ("top", "tip")
 
 
 # ---- dataset files --------------------------------------------------------------------------
-def load_manifest(dataset_dir) -> dict:
-    path = Path(dataset_dir) / "manifest.json"
-    if not path.exists():
-        raise InputError(path, "no manifest.json: is this a Straw3D dataset folder (`straw3d render`)?")
-    try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise InputError(path, f"not valid JSON: {e}") from None
-
-
 def manifest_hash(dataset_dir) -> str:
     """sha256 of manifest.json: it lists every shard's sha256, so it pins the whole dataset."""
-    path = Path(dataset_dir) / "manifest.json"
+    path = Path(dataset_dir) / MANIFEST
     if not path.exists():
-        raise InputError(path, "no manifest.json: is this a Straw3D dataset folder (`straw3d render`)?")
+        raise InputError(path, f"no {MANIFEST}: is this a Straw3D dataset folder (`straw3d render`)?")
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
@@ -69,49 +57,6 @@ def shard_paths(dataset_dir, berry_ids: Iterable[str] | None = None) -> list[Pat
     if missing:
         raise InputError(root, f"no shards for berries {sorted(missing)}")
     return chosen
-
-
-def _read_tar(path: Path) -> Iterator[Sample]:
-    """Reader of the documented tar layout, used until/unless straw3d.dataset.shards exists."""
-    groups: dict[str, dict[str, bytes]] = {}
-    order: list[str] = []
-    try:
-        with tarfile.open(path, "r") as tar:
-            for member in tar:
-                if not member.isfile():
-                    continue
-                name = Path(member.name).name
-                key, _, ext = name.partition(".")
-                if key not in groups:
-                    groups[key] = {}
-                    order.append(key)
-                groups[key][ext] = tar.extractfile(member).read()
-    except (tarfile.TarError, OSError) as e:
-        raise InputError(path, f"cannot read shard: {e}") from None
-    for key in order:
-        parts = groups[key]
-        for ext in ("rgb.png", "mask.png", "json"):
-            if ext not in parts:
-                raise InputError(path, f"sample '{key}' has no member '{key}.{ext}'")
-        try:
-            meta = json.loads(parts["json"])
-            rgb = np.asarray(Image.open(io.BytesIO(parts["rgb.png"])).convert("RGB"))
-            mask = np.asarray(Image.open(io.BytesIO(parts["mask.png"])).convert("L"))
-        except (json.JSONDecodeError, OSError) as e:
-            raise InputError(path, f"sample '{key}' does not decode: {e}") from None
-        yield Sample(key=key, rgb=rgb, mask=mask, meta=meta)
-
-
-def iter_shard(path) -> Iterator[Sample]:
-    """Samples of one shard, via the dataset stage's reader when it is installed."""
-    try:
-        from straw3d.dataset.shards import iter_shard as stage_iter_shard
-    except ImportError:
-        stage_iter_shard = None
-    if stage_iter_shard is not None:
-        yield from stage_iter_shard(path)
-    else:
-        yield from _read_tar(Path(path))
 
 
 def iter_samples(dataset_dir, berry_ids: Iterable[str] | None = None) -> Iterator[Sample]:
