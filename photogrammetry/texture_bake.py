@@ -170,7 +170,7 @@ def bake_texture(mesh: trimesh.Trimesh, images, masks, cameras, size: int = 1024
             slots = np.nonzero(order[rows] == ci)[1]
             cam = cameras[ci]
             vis = rc.visible(p[rows] + n[rows] * tol * 0.5, cam, tol)
-            uvp, _ = _project_px(cam, p[rows])
+            uvp, _ = cam.project(p[rows])
             inside = vis & (sample_bilinear(eroded[ci], uvp) > 0.5)
             r2, s2 = rows[inside], slots[inside]
             ok[r2, s2] = True
@@ -195,9 +195,3 @@ def bake_texture(mesh: trimesh.Trimesh, images, masks, cameras, size: int = 1024
     out.metadata["texture"] = {"size": int(size), "texels": int(len(P)), "seen_fraction": float(seen.mean()),
                                "atlas_utilisation": float(len(P)) / float(size * size)}
     return out
-
-
-def _project_px(cam, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    Xc = X @ np.asarray(cam.R, float).T + np.asarray(cam.t, float)
-    uvw = Xc @ np.asarray(cam.K, float).T
-    return uvw[:, :2] / uvw[:, 2:3], Xc[:, 2]
