@@ -15,6 +15,8 @@ import numpy as np
 import open3d as o3d
 import trimesh
 
+from straw3d.geometry.image_sampling import sample_texture
+
 
 def camera_centre(cam) -> np.ndarray:
     return -np.asarray(cam.R, float).T @ np.asarray(cam.t, float)
@@ -117,7 +119,7 @@ def surface_colour(mesh: trimesh.Trimesh, face: np.ndarray, bary: np.ndarray, ca
     img = texture_array(mesh) if texture is None else texture
     if img is not False:
         uv = np.einsum("nk,nkj->nj", bary, vis.uv[tri])
-        return sample_bilinear(img, uv_to_pixels(uv, img.shape[1], img.shape[0])).clip(0, 255).astype(np.uint8)
+        return sample_texture(img, uv, border="clamp", dtype=np.float32).clip(0, 255).astype(np.uint8)
     if isinstance(vis, trimesh.visual.ColorVisuals) and vis.kind == "vertex":
         col = vis.vertex_colors[:, :3].astype(float)
         return np.einsum("nk,nkj->nj", bary, col[tri]).clip(0, 255).astype(np.uint8)
@@ -133,35 +135,3 @@ def _texture_image(vis):
     if img is None:
         img = getattr(mat, "baseColorTexture", None)
     return img
-
-
-def uv_to_pixels(uv: np.ndarray, width: int, height: int) -> np.ndarray:
-    """Texture coordinates (OBJ convention: v up, [0, 1] spans the image's outer edges) to pixel
-    coordinates with pixel centres at integers (docs/conventions.md)."""
-    return np.stack([uv[:, 0] * width - 0.5, (1.0 - uv[:, 1]) * height - 0.5], axis=1)
-
-
-def pixels_to_uv(px: np.ndarray, width: int, height: int) -> np.ndarray:
-    return np.stack([(px[:, 0] + 0.5) / width, 1.0 - (px[:, 1] + 0.5) / height], axis=1)
-
-
-def sample_bilinear(img: np.ndarray, px: np.ndarray) -> np.ndarray:
-    """Bilinear samples of ``img`` (H, W[, C]) at float pixel coordinates (N, 2), clamped at the
-    border; returns float (N[, C])."""
-    img = np.asarray(img)
-    h, w = img.shape[:2]
-    x = np.clip(px[:, 0], 0, w - 1)
-    y = np.clip(px[:, 1], 0, h - 1)
-    x0 = np.minimum(np.floor(x).astype(np.int64), w - 2 if w > 1 else 0)
-    y0 = np.minimum(np.floor(y).astype(np.int64), h - 2 if h > 1 else 0)
-    fx = x - x0
-    fy = y - y0
-    x1 = np.minimum(x0 + 1, w - 1)
-    y1 = np.minimum(y0 + 1, h - 1)
-    if img.ndim == 3:
-        fx = fx[:, None]
-        fy = fy[:, None]
-    im = img.astype(np.float32) if img.dtype != np.float32 else img
-    top = im[y0, x0] * (1 - fx) + im[y0, x1] * fx
-    bot = im[y1, x0] * (1 - fx) + im[y1, x1] * fx
-    return top * (1 - fy) + bot * fy

@@ -15,8 +15,9 @@ import numpy as np
 import trimesh
 from PIL import Image
 
-from photogrammetry.mesh_raycast import Raycaster, camera_centre, pixels_to_uv, sample_bilinear, uv_to_pixels
+from photogrammetry.mesh_raycast import Raycaster, camera_centre
 from straw3d.errors import InputError
+from straw3d.geometry.image_sampling import pixels_to_uv, sample_bilinear, uv_to_pixels
 
 VIEW_WEIGHT_POWER = 4.0
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from straw3d.geometry import image_sampling
+
 # Hue window of leaf green, degrees. Ripe flesh is ~340-20 deg and achenes are yellow (~40-55 deg),
 # so the lower bound sits above yellow; white/grey texels have no reliable hue, hence the
 # saturation floor.
@@ -32,19 +34,7 @@ def sample_texture(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
     img = img[:, :, :3].astype(np.float64)
     if img.max(initial=0) > 1.0:
         img = img / 255.0
-    h, w = img.shape[:2]
-    uv = np.asarray(uv, dtype=np.float64) % 1.0
-    x = uv[:, 0] * w - 0.5
-    y = (1.0 - uv[:, 1]) * h - 0.5
-    x0 = np.floor(x).astype(np.int64)
-    y0 = np.floor(y).astype(np.int64)
-    fx = (x - x0)[:, None]
-    fy = (y - y0)[:, None]
-    x0c, x1c = np.clip(x0, 0, w - 1), np.clip(x0 + 1, 0, w - 1)
-    y0c, y1c = np.clip(y0, 0, h - 1), np.clip(y0 + 1, 0, h - 1)
-    top = img[y0c, x0c] * (1 - fx) + img[y0c, x1c] * fx
-    bottom = img[y1c, x0c] * (1 - fx) + img[y1c, x1c] * fx
-    return top * (1 - fy) + bottom * fy
+    return image_sampling.sample_texture(img, uv, border="wrap", dtype=np.float64)
 
 
 def rgb_to_hsv(rgb: np.ndarray) -> np.ndarray:

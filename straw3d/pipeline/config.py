@@ -28,8 +28,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
-
+from straw3d.config_file import read_config_file, reject_unknown
 from straw3d.errors import InputError
 from straw3d.render.config import RenderConfig
 
@@ -67,22 +66,12 @@ class BuildConfig:
     def from_yaml(cls, path, **overrides) -> BuildConfig:
         """Read a config file; ``overrides`` (non-None values) replace ``build:`` fields."""
         path = Path(path)
-        try:
-            doc = yaml.safe_load(path.read_text())
-        except OSError as e:
-            raise InputError(path, f"cannot read config: {e.strerror}") from None
-        except yaml.YAMLError as e:
-            raise InputError(path, f"not valid YAML: {e}") from None
-        if not isinstance(doc, dict):
-            raise InputError(path, "expected a mapping with 'seed:', 'render:' and 'build:' sections")
+        doc = read_config_file(path, "a mapping with 'seed:', 'render:' and 'build:' sections")
         return cls.from_dict(doc, source=path, **overrides)
 
     @classmethod
     def from_dict(cls, doc: dict, source=None, **overrides) -> BuildConfig:
-        known = {"seed", "render", "build"}
-        unknown = sorted(set(doc) - known)
-        if unknown:
-            raise InputError(source, f"unknown section(s) {unknown}; known: {sorted(known)}", field=unknown[0])
+        reject_unknown(doc, {"seed", "render", "build"}, source, kind="section")
         build = dict(doc.get("build") or {})
         if not isinstance(build, dict):
             raise InputError(source, "expected a mapping", field="build")
@@ -93,9 +82,7 @@ class BuildConfig:
                 build[k] = v
         names = {f.name for f in dataclasses.fields(cls)} - {"render", "source"}
         names.add("card")
-        bad = sorted(set(build) - names)
-        if bad:
-            raise InputError(source, f"unknown setting(s) {bad}; known: {sorted(names)}", field=f"build.{bad[0]}")
+        reject_unknown(build, names, source, "build")
         for key in ("berries", "out"):
             if not build.get(key):
                 raise InputError(source, "missing: the folder of berry assets and the dataset folder are required",

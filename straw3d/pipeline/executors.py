@@ -11,17 +11,14 @@ driver's business (:func:`run_jobs`), never Ray's, so that both executors retry 
 from __future__ import annotations
 
 import concurrent.futures as cf
-import json
 import os
-import subprocess
-import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable, Iterable
 
 from straw3d.errors import Straw3DError
+from straw3d.json_process import run_json_process
 
 _REPO_ROOT = Path(__file__).resolve().parents[2]
 
@@ -48,23 +45,6 @@ class JobResult:
     errors: list[str] = field(default_factory=list)  # one per failed attempt
 
 
-def _kill_tree(pid: int) -> None:
-    import psutil
-
-    try:
-        parent = psutil.Process(pid)
-    except psutil.NoSuchProcess:
-        return
-    procs = parent.children(recursive=True) + [parent]
-    for p in procs:
-        try:
-            p.kill()
-        except psutil.NoSuchProcess:
-            pass
-    # Grandchildren re-parented to a PID 1 that does not reap stay zombies: do not wait long on them.
-    psutil.wait_procs(procs, timeout=2)
-
-
 def run_job_process(fn: str, kwargs: dict, log_path: str | None = None, timeout_s: float | None = None,
                     pythonpath: list[str] | None = None, header: str = "") -> dict:
     """Run one job in a new interpreter; returns ``{"ok", "value" | "error", "seconds"}``.
@@ -73,44 +53,26 @@ def run_job_process(fn: str, kwargs: dict, log_path: str | None = None, timeout_
     ``ok: False`` with a message (and the log's tail), so the caller decides about retries.
     """
     t0 = time.time()
-    with tempfile.TemporaryDirectory(prefix="straw3d-pipeline-") as tmp:
-        job_path, result_path = Path(tmp) / "job.json", Path(tmp) / "result.json"
-        job_path.write_text(json.dumps({"fn": fn, "kwargs": kwargs}))
-        env = dict(os.environ)
-        extra = [str(_REPO_ROOT)] + [str(p) for p in pythonpath or []]
-        env["PYTHONPATH"] = os.pathsep.join(extra + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-        log = Path(log_path) if log_path else Path(tmp) / "job.log"
-        log.parent.mkdir(parents=True, exist_ok=True)
-        with open(log, "ab") as f:
-            if header:
-                f.write(header.encode() + b"\n")
-                f.flush()
-            proc = subprocess.Popen([sys.executable, "-m", "straw3d.pipeline.job_main", str(job_path), str(result_path)],
-                                    stdout=f, stderr=subprocess.STDOUT, env=env, cwd=_REPO_ROOT)
-            try:
-                code = proc.wait(timeout=timeout_s)
-                problem = None if code == 0 else f"job process exited with code {code}"
-            except subprocess.TimeoutExpired:
-                _kill_tree(proc.pid)
-                proc.wait()
-                problem = f"timed out after {timeout_s:.0f} s (job process tree killed)"
-        result = None
-        if result_path.exists():
-            try:
-                result = json.loads(result_path.read_text())
-            except ValueError:
-                result = None
-        if result is not None and result.get("ok") and problem is None:
-            result["seconds"] = time.time() - t0
-            return result
-        message = (result or {}).get("error") or problem or "job process wrote no result"
-        if problem and result and result.get("error"):
-            message = result["error"]
-        if not (result and result.get("error")):
-            tail = log.read_bytes()[-1500:].decode(errors="replace").strip()
-            if tail:
-                message += f"\n  log tail ({log}):\n    " + "\n    ".join(tail.splitlines()[-12:])
-        return {"ok": False, "error": message, "seconds": time.time() - t0}
+    extra = [str(_REPO_ROOT)] + [str(p) for p in pythonpath or []]
+    env = {"PYTHONPATH": os.pathsep.join(extra + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else []))}
+    out = run_json_process("straw3d.pipeline.job_main", {"fn": fn, "kwargs": kwargs}, timeout_s=timeout_s, env=env,
+                           log_path=log_path, log_header=header, tail_bytes=1500)
+    if out.timed_out:
+        problem = f"timed out after {timeout_s:.0f} s (job process tree killed)"
+    else:
+        problem = None if out.returncode == 0 else f"job process exited with code {out.returncode}"
+    result = out.result
+    if result is not None and result.get("ok") and problem is None:
+        result["seconds"] = time.time() - t0
+        return result
+    message = (result or {}).get("error") or problem or "job process wrote no result"
+    if problem and result and result.get("error"):
+        message = result["error"]
+    if not (result and result.get("error")):
+        tail = out.log_tail.decode(errors="replace").strip()
+        if tail:
+            message += f"\n  log tail ({out.log}):\n    " + "\n    ".join(tail.splitlines()[-12:])
+    return {"ok": False, "error": message, "seconds": time.time() - t0}
 
 
 class LocalExecutor:

@@ -10,8 +10,7 @@ import dataclasses
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import yaml
-
+from straw3d.config_file import read_config_file, reject_unknown
 from straw3d.errors import InputError
 from straw3d.geometry.camera import Rig
 
@@ -116,16 +115,7 @@ class RenderConfig:
     def from_yaml(cls, path) -> RenderConfig:
         """Read the ``render:`` section of a Straw3D config file (missing section: defaults)."""
         path = Path(path)
-        try:
-            doc = yaml.safe_load(path.read_text())
-        except OSError as e:
-            raise InputError(path, f"cannot read config: {e.strerror}") from None
-        except yaml.YAMLError as e:
-            raise InputError(path, f"not valid YAML: {e}") from None
-        if doc is None:
-            doc = {}
-        if not isinstance(doc, dict):
-            raise InputError(path, "expected a mapping with a 'render:' section")
+        doc = read_config_file(path, "a mapping with a 'render:' section", empty_ok=True)
         return cls.from_dict(doc.get("render") or {}, source=path)
 
     def to_dict(self) -> dict:
@@ -214,11 +204,7 @@ _NESTED = {"theta": ThetaGrid, "camera": CameraConfig, "lighting": LightingConfi
 def _build(cls, d, source, prefix):
     if not isinstance(d, dict):
         raise InputError(source, f"expected a mapping, got {type(d).__name__}", field=prefix)
-    names = {f.name for f in dataclasses.fields(cls)}
-    unknown = sorted(set(d) - names)
-    if unknown:
-        raise InputError(source, f"unknown setting(s) {unknown}; known: {sorted(names)}",
-                         field=f"{prefix}.{unknown[0]}")
+    reject_unknown(d, {f.name for f in dataclasses.fields(cls)}, source, prefix)
     kwargs = {}
     for key, value in d.items():
         if key in _NESTED and cls is RenderConfig:
