@@ -97,6 +97,7 @@ def test_one_build_per_dataset_folder(tmp_path):
     ({"berries": "b", "out": "x", "wokers": 2}, "build.wokers"),
     ({"berries": "b", "out": "x", "address": "10.0.0.1:6379"}, "build.address"),
     ({"berries": "b", "out": "x", "synthetic": {"n": 0}}, "build.synthetic.n"),
+    (["berries", "out"], "build"),
 ])
 def test_bad_build_settings_name_the_field(tmp_path, build, field):
     cfg_file = tmp_path / "straw3d.yaml"

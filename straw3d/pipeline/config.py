@@ -72,9 +72,10 @@ class BuildConfig:
     @classmethod
     def from_dict(cls, doc: dict, source=None, **overrides) -> BuildConfig:
         reject_unknown(doc, {"seed", "render", "build"}, source, kind="section")
-        build = dict(doc.get("build") or {})
+        build = doc.get("build") or {}
         if not isinstance(build, dict):
-            raise InputError(source, "expected a mapping", field="build")
+            raise InputError(source, f"expected a mapping of build settings, got {build!r}", field="build")
+        build = dict(build)
         if "seed" in doc and doc["seed"] is not None:
             build.setdefault("seed", doc["seed"])
         for k, v in overrides.items():
