@@ -30,7 +30,7 @@ def test_run_records_seed_config_dataset_and_init(trained_runs, train_dataset):
     assert len(rec["history"]) == TINY_KEYPOINTS["epochs"]
     assert rec["history"][-1]["loss"] < rec["history"][0]["loss"]
     theta = json.loads((trained_runs["theta"] / "run.json").read_text())
-    assert theta["init_weights"] == "random"
+    assert theta["init_weights"] == "random" and theta["augmentation"] == "none"
 
 
 def test_keypoint_detector_beats_mean_keypoint_on_held_out_berries(trained_runs, train_dataset):
@@ -65,22 +65,28 @@ MICRO = {"n_stacks": 1, "channels": 8, "depth": 1, "input_size": 32, "heatmap_si
          "batch_size": 16, "max_train_s": None, "in_memory": False, "shuffle_buffer": 8, "workers": 0}
 
 
+AUG = {"aug_mirror": True, "aug_rotate_deg": 20.0, "aug_gain": 0.2}
+
+
 def test_resume_continues_exactly_like_an_uninterrupted_run(train_dataset, tmp_path):
     torch.set_num_threads(2)
     straight = train("keypoints", train_dataset, 1, tmp_path / "straight", "cpu-small", seed=4,
-                     overrides={**MICRO, "epochs": 2}, progress=False)
+                     overrides={**MICRO, **AUG, "epochs": 2}, progress=False)
     part = train("keypoints", train_dataset, 1, tmp_path / "part", "cpu-small", seed=4,
-                 overrides={**MICRO, "epochs": 1}, progress=False)
+                 overrides={**MICRO, **AUG, "epochs": 1}, progress=False)
     with pytest.raises(InputError, match="--resume"):
-        train("keypoints", train_dataset, 1, part, "cpu-small", seed=4, overrides={**MICRO, "epochs": 2})
+        train("keypoints", train_dataset, 1, part, "cpu-small", seed=4, overrides={**MICRO, **AUG, "epochs": 2})
     with pytest.raises(InputError, match="recorded seed differs"):
-        train("keypoints", train_dataset, 1, part, "cpu-small", seed=5, resume=True, overrides={**MICRO, "epochs": 2})
+        train("keypoints", train_dataset, 1, part, "cpu-small", seed=5, resume=True, overrides={**MICRO, **AUG, "epochs": 2})
     train("keypoints", train_dataset, 1, part, "cpu-small", seed=4, resume=True,
-          overrides={**MICRO, "epochs": 2}, progress=False)
+          overrides={**MICRO, **AUG, "epochs": 2}, progress=False)
     a = torch.load(straight / "model.pt", weights_only=True)
     b = torch.load(part / "model.pt", weights_only=True)
     assert all(torch.equal(a[k], b[k]) for k in a)
-    assert len(json.loads((part / "run.json").read_text())["history"]) == 2
+    rec = json.loads((part / "run.json").read_text())
+    assert len(rec["history"]) == 2
+    # Augmentation draws come from the run seed per epoch, so they resume exactly too.
+    assert rec["augmentation"] == "mirror, rotate ±20°, gain ±0.2"
 
 
 def test_evaluation_writes_every_table_and_plot(trained_runs, train_dataset, tmp_path):

@@ -38,11 +38,21 @@ def gaussian_heatmaps(keypoints_uv, image_size: int, heatmap_size: int, sigma: f
     Key points are drawn whether or not they are visible: the top is often self-occluded, and
     the paper still regresses its projected location.
     """
-    xy = to_heatmap_coords(keypoints_uv, image_size, heatmap_size)
-    g = np.arange(heatmap_size, dtype=np.float64)
-    gx = np.exp(-((g[None, :] - xy[:, 0:1]) ** 2) / (2.0 * sigma**2))  # (K, h) along u
-    gy = np.exp(-((g[None, :] - xy[:, 1:2]) ** 2) / (2.0 * sigma**2))  # (K, h) along v
-    return (gy[:, :, None] * gx[:, None, :]).astype(np.float32)
+    kp = torch.as_tensor(np.asarray(keypoints_uv, dtype=np.float64))[None]
+    return gaussian_heatmaps_torch(kp, torch.tensor([float(image_size)]), heatmap_size, sigma)[0].numpy()
+
+
+def gaussian_heatmaps_torch(keypoints_uv: torch.Tensor, image_size: torch.Tensor, heatmap_size: int,
+                            sigma: float) -> torch.Tensor:
+    """(B, K, h, h) float32 targets from (B, K, 2) key points in pixels of (B,) image sizes: the
+    batched form of :func:`gaussian_heatmaps`, for targets rebuilt after augmentation."""
+    kp = keypoints_uv.to(torch.float64)
+    s = image_size.to(torch.float64).view(-1, 1, 1) / heatmap_size
+    xy = (kp + 0.5) / s - 0.5
+    g = torch.arange(heatmap_size, dtype=torch.float64, device=kp.device)
+    gx = torch.exp(-((g - xy[..., 0:1]) ** 2) / (2.0 * sigma**2))  # (B, K, h) along u
+    gy = torch.exp(-((g - xy[..., 1:2]) ** 2) / (2.0 * sigma**2))  # (B, K, h) along v
+    return (gy[..., :, None] * gx[..., None, :]).to(torch.float32)
 
 
 def combine_stacks(stack_heatmaps) -> torch.Tensor:

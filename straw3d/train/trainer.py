@@ -26,6 +26,7 @@ from straw3d.dataset import splits as splits_mod
 from straw3d.dataset.torch_data import SampleTensors, ShardStream, collate, manifest_hash
 from straw3d.errors import InputError
 from straw3d.seeds import derive_seed
+from straw3d.train import augment
 from straw3d.train.hourglass import StackedHourglass, heatmap_loss
 from straw3d.train.presets import KINDS, preset_config
 from straw3d.train.vgg import DirectionRegressor, ThetaRegressor, load_imagenet_features
@@ -39,9 +40,9 @@ def build_model(kind: str, cfg: dict) -> torch.nn.Module:
     if kind == "keypoints":
         return StackedHourglass(cfg["n_stacks"], cfg["channels"], cfg["depth"])
     if kind == "theta":
-        return ThetaRegressor(cfg["width"], cfg["hidden"])
+        return ThetaRegressor(cfg["width"], cfg["hidden"], cfg.get("grid", 1))
     if kind == "baseline":
-        return DirectionRegressor(cfg["width"], cfg["hidden"])
+        return DirectionRegressor(cfg["width"], cfg["hidden"], cfg.get("grid", 1))
     raise InputError(None, f"unknown model kind {kind!r}; expected one of {KINDS}", field="kind")
 
 
@@ -188,7 +189,7 @@ def train(kind: str, data_dir, fold: int, out_dir, preset: str = "paper", seed: 
 
     record = {"version": RUN_VERSION, "kind": kind, "preset": preset, "config": cfg, "seed": int(seed),
               "fold": fold_info, "dataset": str(data_dir.resolve()), "dataset_manifest_sha256": mhash,
-              "init_weights": init, "versions": _versions(), "device": describe_device(dev),
+              "init_weights": init, "augmentation": augment.describe(cfg), "versions": _versions(), "device": describe_device(dev),
               "history": history, "train_s": elapsed, "status": "training"}
     if start_epoch >= cfg["epochs"]:
         log.info("%s: already trained for %d epochs", out, start_epoch)
@@ -208,9 +209,14 @@ def train(kind: str, data_dir, fold: int, out_dir, preset: str = "paper", seed: 
         t0 = time.perf_counter()
         model.train()
         gen = torch.Generator().manual_seed(derive_seed(seed, "jitter", epoch))
+        aug_gen = torch.Generator().manual_seed(derive_seed(seed, "augment", epoch))
         losses = []
         for batch in _loader(ds, cfg, seed, epoch):
-            loss = step_loss(kind, model, _to(batch, dev), cfg, gen)
+            batch = _to(batch, dev)
+            if augment.enabled(cfg):
+                hm_size = cfg["heatmap_size"] if kind == "keypoints" else None
+                batch = augment.augment_batch(batch, cfg, aug_gen, heatmap_size=hm_size, sigma=cfg.get("sigma", 1.0))
+            loss = step_loss(kind, model, batch, cfg, gen)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()

@@ -76,20 +76,25 @@ def load_imagenet_features(features: nn.Sequential, path) -> str:
 
 
 class _VGGBackbone(nn.Module):
-    def __init__(self, width: float):
+    """VGG16 features pooled to a ``grid`` x ``grid`` map and flattened (torchvision pools to
+    7 x 7 before its classifier); ``grid`` 1 is global average pooling, which discards where
+    things are in the image -- the direction regressor needs that layout (BENCHMARKS.md)."""
+
+    def __init__(self, width: float, grid: int = 1):
         super().__init__()
         self.features = vgg16_features(width)
         self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1))
         self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1))
-        self.out_channels = self.features[-3].out_channels
+        self.pool = nn.AdaptiveAvgPool2d(int(grid))
+        self.out_channels = self.features[-3].out_channels * int(grid) ** 2
 
     def embed(self, image):
-        return self.features((image - self.mean) / self.std).mean(dim=(2, 3))
+        return torch.flatten(self.pool(self.features((image - self.mean) / self.std)), 1)
 
 
 class ThetaRegressor(_VGGBackbone):
-    def __init__(self, width: float = 1.0, hidden: int = 256):
-        super().__init__(width)
+    def __init__(self, width: float = 1.0, hidden: int = 256, grid: int = 1):
+        super().__init__(width, grid)
         self.head = nn.Sequential(
             nn.Linear(self.out_channels + 4, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, 1)
         )
@@ -102,8 +107,8 @@ class ThetaRegressor(_VGGBackbone):
 
 
 class DirectionRegressor(_VGGBackbone):
-    def __init__(self, width: float = 1.0, hidden: int = 256):
-        super().__init__(width)
+    def __init__(self, width: float = 1.0, hidden: int = 256, grid: int = 1):
+        super().__init__(width, grid)
         self.head = nn.Sequential(nn.Linear(self.out_channels, hidden), nn.ReLU(inplace=True), nn.Linear(hidden, 3))
 
     def forward(self, image):
