@@ -10,7 +10,7 @@ APT_PACKAGES := libusb-1.0-0 libx11-6 libxrender1 libxfixes3 libxi6 libxkbcommon
 	libsm6 libice6 libgl1 libegl1 libopengl0 libxt6
 DEMO_OUT ?= build/demo
 
-.PHONY: setup apt venv demo test test-fast bench straw3d straw3d-synthetic clean
+.PHONY: setup apt venv demo test test-fast bench bench-train straw3d straw3d-synthetic clean
 
 setup: $(APT_STAMP) $(STAMP)
 
@@ -39,6 +39,10 @@ test-fast: setup
 
 bench: setup
 	$(PY) benchmarks/render_bench.py
+
+# Every model on the same berry-grouped folds, at cpu-small size (benchmarks/results/train.md).
+bench-train: setup
+	MODE=cpu PY=$(PY) benchmarks/train_bench.sh
 
 # Regenerates the dataset the default config describes.
 straw3d: setup

@@ -4,8 +4,8 @@
 # epsilon per method and batch-1 latency from `straw3d evaluate` -- all methods on the same folds.
 #
 #   MODE=gpu  benchmarks/train_bench.sh   # = benchmarks/gpu_train.sh: paper-size models, time-capped
-#   MODE=cpu  benchmarks/train_bench.sh   # the 2-core machine: cpu-small models on 3 folds (~35 min)
-#   MODE=tiny benchmarks/train_bench.sh   # the same steps at toy size, to check the script (~2 min)
+#   MODE=cpu  benchmarks/train_bench.sh   # the 2-core machine: cpu-small models on 3 folds (~45 min)
+#   MODE=tiny benchmarks/train_bench.sh   # the same steps at toy size, to check the script (~30 s)
 #
 # Environment: OUT (default build/train_bench-MODE), PY (default .venv/bin/python, else python3),
 # DATASET (an already rendered dataset: skips synthesis and rendering -- the GPU machines have torch

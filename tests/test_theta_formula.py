@@ -4,27 +4,29 @@ import numpy as np
 import pytest
 
 from straw3d.geometry.theta_formula import (
-    PAPER_PARAMS, ThetaParams, calibrate_theta, theta_numerical,
+    DEFAULT_VARIANT, PAPER_PARAMS, ThetaParams, calibrate_theta, theta_numerical,
 )
 
 
 def test_literal_variant_matches_the_paper_equation():
     # d_tt > T: theta = 54 sqrt(dhat_top); else theta = 50 sqrt(dhat_tip) + 40
-    assert theta_numerical(0.25, 0.9, 200.0) == pytest.approx(54 * 0.5)
-    assert theta_numerical(0.25, 0.16, 100.0) == pytest.approx(50 * 0.4 + 40)
+    assert theta_numerical(0.25, 0.9, 200.0, variant="literal") == pytest.approx(54 * 0.5)
+    assert theta_numerical(0.25, 0.16, 100.0, variant="literal") == pytest.approx(50 * 0.4 + 40)
 
 
 def test_sqrt_complement_variant_falls_with_dhat():
     assert theta_numerical(1.0, 0.5, 200.0, variant="sqrt_complement") == pytest.approx(0.0)
     assert theta_numerical(0.75, 0.5, 200.0, variant="sqrt_complement") == pytest.approx(54 * 0.5)
     assert theta_numerical(0.9, 0.0, 50.0, variant="sqrt_complement") == pytest.approx(90.0)
+    # The default, chosen by measurement (module docstring): parallel berry, d-hat = 1 -> theta = 0.
+    assert DEFAULT_VARIANT == "sqrt_complement" and theta_numerical(1.0, 0.5, 200.0) == pytest.approx(0.0)
 
 
 def test_threshold_scales_with_image_size_and_output_is_clipped():
     # at 128 px the threshold is 85 px: d_tt = 100 is "far"
-    assert theta_numerical(0.25, 0.0, 100.0, image_size=128) == pytest.approx(27.0)
-    assert theta_numerical(0.25, 0.0, 100.0, image_size=256) == pytest.approx(40.0)
-    assert theta_numerical(0.0, 1.0, 10.0, params=ThetaParams(omega=80, sigma=40)) == 90.0
+    assert theta_numerical(0.25, 0.0, 100.0, variant="literal", image_size=128) == pytest.approx(27.0)
+    assert theta_numerical(0.25, 0.0, 100.0, variant="literal", image_size=256) == pytest.approx(40.0)
+    assert theta_numerical(0.0, 1.0, 10.0, params=ThetaParams(omega=80, sigma=40), variant="literal") == 90.0
 
 
 def test_unknown_variant_is_rejected():

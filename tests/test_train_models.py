@@ -64,3 +64,26 @@ def test_hourglass_gives_one_heatmap_pair_per_stack_at_quarter_resolution():
     loss = heatmap_loss(outs, torch.rand(2, 2, 16, 16))
     loss.backward()
     assert all(h.weight.grad is not None and float(h.weight.grad.abs().sum()) > 0 for h in m.heads)
+
+
+def test_training_stack_imports_without_the_rendering_and_reconstruction_libraries():
+    # GPU machines run benchmarks/gpu_train.sh with torch but no bpy, trimesh or pycolmap
+    # (docs/training.md): the train/evaluate commands must not need them.
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, importlib.abc\n"
+        "BLOCK = {'bpy', 'trimesh', 'pymeshlab', 'open3d', 'pycolmap', 'webdataset', 'ray'}\n"
+        "class Block(importlib.abc.MetaPathFinder):\n"
+        "    def find_spec(self, name, path, target=None):\n"
+        "        if name.split('.')[0] in BLOCK:\n"
+        "            raise ImportError('blocked ' + name)\n"
+        "sys.meta_path.insert(0, Block())\n"
+        "import straw3d.commands.train, straw3d.train.evaluate, straw3d.train.report, straw3d.train.augment\n"
+        "print('train stack imported', flush=True)\n"
+        "import trimesh\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert "train stack imported" in res.stdout, res.stderr
+    assert res.returncode != 0 and "blocked trimesh" in res.stderr  # the blocker itself works

@@ -10,8 +10,12 @@ with T = 170 px (at 256 x 256), alpha = 54, omega = 50, sigma = 40 (degrees).
 Read literally this *rises* with d-hat, while the paper's text says d-hat_top *falls* as theta
 grows (a berry parallel to the image has its key points on the contour, d-hat = 1, theta = 0).
 An arccos-like square-root model uses sqrt(1 - d-hat) instead. Both are implemented as named
-variants with the same parameters; which one is right is decided by measurement
-(``straw3d evaluate``), and :func:`calibrate_theta` fits (T, alpha, omega, sigma) to ground truth.
+variants with the same parameters, and :func:`calibrate_theta` fits (T, alpha, omega, sigma) to
+ground truth. Measurement decided between them (benchmarks/results/train.md, 3 berry-grouped
+folds, 1008 views): with the paper's parameters ``sqrt_complement`` gives a median orientation
+error of 6.9 deg and ``literal`` 32.4 deg, and least squares puts ``sqrt_complement``'s alpha at
+51-56 on every fold, the paper's 54, while ``literal`` fits alpha ~16 with a negative omega.
+So ``sqrt_complement`` is the default (DEFAULT_VARIANT); ``literal`` stays for comparison.
 Where we differ from the paper: T scales with the image size (T * size / 256), and theta is
 clipped to [0, 90].
 """
@@ -23,6 +27,7 @@ from dataclasses import dataclass, asdict
 import numpy as np
 
 VARIANTS = ("literal", "sqrt_complement")
+DEFAULT_VARIANT = "sqrt_complement"
 REFERENCE_SIZE_PX = 256
 
 
@@ -57,7 +62,7 @@ def _feature(dhat, variant: str) -> np.ndarray:
 
 
 def theta_numerical(dhat_top, dhat_tip, d_tt, params: ThetaParams = PAPER_PARAMS,
-                    variant: str = "literal", image_size: int = REFERENCE_SIZE_PX) -> np.ndarray:
+                    variant: str = DEFAULT_VARIANT, image_size: int = REFERENCE_SIZE_PX) -> np.ndarray:
     """theta in degrees from contour ratios (arrays broadcast). See the module docstring."""
     T = params.T * image_size / REFERENCE_SIZE_PX
     far = np.asarray(d_tt, dtype=float) > T
@@ -66,13 +71,13 @@ def theta_numerical(dhat_top, dhat_tip, d_tt, params: ThetaParams = PAPER_PARAMS
     return np.clip(theta, 0.0, 90.0)
 
 
-def theta_from_distances(dist, params: ThetaParams = PAPER_PARAMS, variant: str = "literal",
+def theta_from_distances(dist, params: ThetaParams = PAPER_PARAMS, variant: str = DEFAULT_VARIANT,
                          image_size: int = REFERENCE_SIZE_PX) -> float:
     """theta for one :class:`~straw3d.geometry.contour.ContourDistances`."""
     return float(theta_numerical(dist.dhat_top, dist.dhat_tip, dist.d_tt, params, variant, image_size))
 
 
-def calibrate_theta(dhat_top, dhat_tip, d_tt, theta_gt_deg, variant: str = "literal",
+def calibrate_theta(dhat_top, dhat_tip, d_tt, theta_gt_deg, variant: str = DEFAULT_VARIANT,
                     image_size: int = REFERENCE_SIZE_PX, candidates_T=None) -> ThetaParams:
     """Least-squares fit of (T, alpha, omega, sigma) to ground-truth theta.
 

@@ -22,7 +22,7 @@ from straw3d import atomic
 from straw3d.dataset.torch_data import iter_samples, manifest_hash, sample_targets
 from straw3d.errors import InputError
 from straw3d.geometry.rotations import angular_error_deg
-from straw3d.geometry.theta_formula import PAPER_PARAMS, VARIANTS
+from straw3d.geometry.theta_formula import DEFAULT_VARIANT, PAPER_PARAMS, VARIANTS
 from straw3d.train import metrics
 from straw3d.train.trainer import (Run, load_run, predict_direction, predict_keypoints, predict_theta_deg,
                                    resize_images)
@@ -175,7 +175,7 @@ def _time_numerical(data_dir, berries, repeats=20):
     for _ in range(repeats):
         t0 = time.perf_counter()
         f = metrics.contour_features([s.mask], kp)
-        metrics.numerical_theta(f, PAPER_PARAMS, "literal")
+        metrics.numerical_theta(f, PAPER_PARAMS, DEFAULT_VARIANT)
         times.append(time.perf_counter() - t0)
     return {"model": "numerical theta (contour + formula)", "preset": "-", "input_px": 256, "device": "CPU, numpy",
             "median_ms": 1e3 * float(np.median(times)), "repeats": repeats}
