@@ -54,6 +54,21 @@ def _regress():
     return th, v
 
 
+def test_paper_preset_regressors_take_256_px_images_and_imagenet_names():
+    # The GPU benchmark trains these at full size; on the CPU one forward pass checks the shapes:
+    # the baseline's 7 x 7 grid (torchvision's layout) and the theta regressor's global pool.
+    from straw3d.train.presets import preset_config
+    from straw3d.train.trainer import build_model
+
+    torch.manual_seed(0)
+    theta, base = build_model("theta", preset_config("theta")), build_model("baseline", preset_config("baseline"))
+    assert base.head[0].in_features == 512 * 7 * 7 and theta.head[0].in_features == 512 + 4
+    assert set(base.features.state_dict()) == set(vgg16_features().state_dict())
+    with torch.no_grad():
+        x = torch.rand(1, 3, 256, 256)
+        assert base(x).shape == (1, 3) and theta(x, torch.rand(1, 4)).shape == (1,)
+
+
 def test_hourglass_gives_one_heatmap_pair_per_stack_at_quarter_resolution():
     m = StackedHourglass(n_stacks=3, channels=16, depth=2)
     outs = m(torch.rand(2, 3, 64, 64))
