@@ -105,12 +105,14 @@ def test_evaluation_writes_every_table_and_plot(trained_runs, train_dataset, tmp
     for m in expected:
         s = res["epsilon"][m]
         assert s["n"] == n and 0.0 <= s["median"] <= 180.0
+    per_fold = res["epsilon_per_fold"]["0"]
+    assert set(per_fold) == expected and all(per_fold[m]["median"] == res["epsilon"][m]["median"] for m in expected)
     assert {t["model"] for t in res["timing"]} >= {"keypoints", "theta", "baseline"}
     assert all(t["median_ms"] > 0 for t in res["timing"])
     md = (out / "report.md").read_text()
     for needed in ("Table I", "e_top", "trivial", "not grouped by berry", "theta regressor", "baseline",
                    "numerical sqrt_complement (calibrated params)", "7.61", "8.60", "12.18", "Inference time",
-                   "GTX 1080 Ti"):
+                   "GTX 1080 Ti", "Median ε per test fold", "θ regressor below baseline"):
         assert needed in md, needed
     for png in ("epsilon_distribution.png", "epsilon_per_theta.png", "keypoint_errors.png"):
         assert png in md

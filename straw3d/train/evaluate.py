@@ -220,6 +220,9 @@ def evaluate(data_dir, run_dirs, out_dir, timing_repeats: int = 20, progress: bo
         "epsilon_common_n": len(common),
         "epsilon": {m: metrics.summary([row["epsilon"][m] for row in common]) for m in methods},
         "epsilon_all_rows": {m: metrics.summary([row["epsilon"].get(m, np.nan) for row in rows]) for m in methods},
+        # Per fold too: with few test berries per fold the ranking of methods can flip between folds.
+        "epsilon_per_fold": {f: {m: metrics.summary([row["epsilon"][m] for row in common if row["fold"] == f])
+                                 for m in methods} for f in folds},
         "calibrated_params": calib, "timing": timing, "paper": PAPER_RESULTS, "samples": rows,
     }
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -87,6 +87,26 @@ def _ms(s, unit=""):
     return f"{s['median']:.2f} ± {s['std']:.2f}{unit}"
 
 
+def _per_fold_table(result: dict) -> list[str]:
+    per = result.get("epsilon_per_fold") or {}
+    if not per:
+        return []
+    folds = list(per)
+    lines = ["Median ε per test fold [deg] (each fold's held-out berries):", "",
+             "| method | " + " | ".join(f"fold {f}" for f in folds) + " |", "|---|" + "---|" * len(folds)]
+    for m in _method_order(result["methods"]):
+        cells = [per[f].get(m, {}).get("median") for f in folds]
+        lines.append(f"| {m} | " + " | ".join("n/a" if c is None else f"{c:.2f}" for c in cells) + " |")
+    sup, base = "theta regressor", "baseline (Wagner et al.)"
+    if sup in result["methods"] and base in result["methods"]:
+        gains = []
+        for f in folds:
+            a, b = per[f].get(sup, {}).get("median"), per[f].get(base, {}).get("median")
+            gains.append("n/a" if a is None or not b else f"{100.0 * (1.0 - a / b):+.1f} %")
+        lines.append("| θ regressor below baseline | " + " | ".join(gains) + " |")
+    return lines + [""]
+
+
 def markdown(result: dict) -> str:
     t, tr, paper = result["table1"], result["trivial"], result["paper"]
     n = t["e_top"]["n"]
@@ -121,6 +141,7 @@ def markdown(result: dict) -> str:
         gain = 100.0 * (1.0 - sup["median"] / base["median"])
         word = "lower" if gain >= 0 else "higher"
         lines += [f"θ regressor vs baseline: median ε {abs(gain):.1f} % {word} (paper: ≈ 27 % lower; target ≥ 25 % lower).", ""]
+    lines += _per_fold_table(result)
     lines += ["Calibrated θ-formula parameters (least squares on the training folds' ground truth):", "",
               "| fold | variant | T [px @256] | α | ω | σ |", "|---|---|---|---|---|---|"]
     for fold, per in result["calibrated_params"].items():
