@@ -189,7 +189,8 @@ def train(kind: str, data_dir, fold: int, out_dir, preset: str = "paper", seed: 
 
     record = {"version": RUN_VERSION, "kind": kind, "preset": preset, "config": cfg, "seed": int(seed),
               "fold": fold_info, "dataset": str(data_dir.resolve()), "dataset_manifest_sha256": mhash,
-              "init_weights": init, "augmentation": augment.describe(cfg), "versions": _versions(), "device": describe_device(dev),
+              "init_weights": init, "augmentation": augment.describe(cfg), "versions": _versions(),
+              "device": describe_device(dev),
               "history": history, "train_s": elapsed, "status": "training"}
     if start_epoch >= cfg["epochs"]:
         log.info("%s: already trained for %d epochs", out, start_epoch)
