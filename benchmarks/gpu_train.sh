@@ -6,5 +6,6 @@
 #   DATASET_ONLY=1 OUT=build/gpu_train benchmarks/gpu_train.sh     # here: render the ~30 MB dataset
 #   DATASET=build/gpu_train/dataset benchmarks/gpu_train.sh        # there, carrying build/gpu_train
 #
+# Latency alone, in seconds of device time: python3 benchmarks/latency_bench.py --presets paper
 # Options and the CPU/toy variants: benchmarks/train_bench.sh (this is its MODE=gpu).
 exec env MODE=gpu OUT="${OUT:-build/gpu_train}" "$(dirname "$0")/train_bench.sh" "$@"
