@@ -10,7 +10,7 @@ appearance and in-plane variety while keeping every label exact (docs/training.m
   rotate with the image, phi -> phi + alpha and V -> Rz(alpha) V. Rotating the crop about its
   centre is exactly a roll of the camera about the ray through that centre, which differs from
   the optical axis by the crop's offset (a few degrees): theta and V stay exact to that
-  small angle, which is why the default range is modest.
+  small angle, which is why a modest range (±20°, docs/training.md) is suggested.
 * **gain**: one brightness factor per image and one per channel, multiplicative, so the black
   background stays exactly black (docs/dataset_format.md) and only the fruit's colour varies.
 
@@ -26,11 +26,9 @@ import torch
 from straw3d.geometry.rotations import wrap_deg
 from straw3d.train.heatmaps import gaussian_heatmaps_torch
 
-DEFAULTS = {"aug_mirror": True, "aug_rotate_deg": 20.0, "aug_gain": 0.2}
-
-
 def enabled(cfg: dict) -> bool:
-    return bool(cfg.get("aug_mirror")) or float(cfg.get("aug_rotate_deg") or 0) > 0 or float(cfg.get("aug_gain") or 0) > 0
+    return (bool(cfg.get("aug_mirror")) or float(cfg.get("aug_rotate_deg") or 0) > 0
+            or float(cfg.get("aug_gain") or 0) > 0)
 
 
 def _uniform(gen, shape, lo, hi):
@@ -42,7 +40,7 @@ def augment_batch(batch: dict, cfg: dict, gen: torch.Generator, heatmap_size: in
     """A new batch dict with ``image``, ``keypoints``, ``angles``, ``direction`` (and ``heatmaps``
     when ``heatmap_size`` is given) transformed consistently; the input is not modified."""
     img = batch["image"]
-    dev, B, S = img.device, img.shape[0], img.shape[-1]
+    dev, B = img.device, img.shape[0]
     size = batch["image_size"].to(torch.float64).cpu()  # key points live in stored-image pixels
     kp = batch["keypoints"].to(torch.float64).cpu().clone()  # (B, 2, 2)
     V = batch["direction"].to(torch.float64).cpu().clone()
