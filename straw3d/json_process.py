@@ -70,7 +70,7 @@ def _wait(proc: subprocess.Popen, timeout_s, poll, poll_interval_s) -> bool:
     deadline = None if timeout_s is None else time.monotonic() + timeout_s
     while True:
         remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
-        step = remaining if poll is None else min(poll_interval_s, poll_interval_s if remaining is None else remaining)
+        step = remaining if poll is None or (remaining is not None and remaining < poll_interval_s) else poll_interval_s
         try:
             proc.wait(timeout=step)
             return True

@@ -87,6 +87,13 @@ def _ms(s, unit=""):
     return f"{s['median']:.2f} ± {s['std']:.2f}{unit}"
 
 
+def _gain_pct(supervised, baseline):
+    """How much lower (%) the supervised median epsilon is than the baseline's; None if unknown."""
+    if supervised is None or not baseline:
+        return None
+    return 100.0 * (1.0 - supervised / baseline)
+
+
 def _per_fold_table(result: dict) -> list[str]:
     per = result.get("epsilon_per_fold") or {}
     if not per:
@@ -99,10 +106,8 @@ def _per_fold_table(result: dict) -> list[str]:
         lines.append(f"| {m} | " + " | ".join("n/a" if c is None else f"{c:.2f}" for c in cells) + " |")
     sup, base = "theta regressor", "baseline (Wagner et al.)"
     if sup in result["methods"] and base in result["methods"]:
-        gains = []
-        for f in folds:
-            a, b = per[f].get(sup, {}).get("median"), per[f].get(base, {}).get("median")
-            gains.append("n/a" if a is None or not b else f"{100.0 * (1.0 - a / b):+.1f} %")
+        gains = [_gain_pct(per[f].get(sup, {}).get("median"), per[f].get(base, {}).get("median")) for f in folds]
+        gains = ["n/a" if g is None else f"{g:+.1f} %" for g in gains]
         lines.append("| θ regressor below baseline | " + " | ".join(gains) + " |")
     return lines + [""]
 
@@ -137,8 +142,8 @@ def markdown(result: dict) -> str:
     lines += [f"| paper, supervised θ (its data) | ≈ {paper['epsilon_supervised_deg']} | | |",
               f"| paper, baseline (its data) | ≈ {paper['epsilon_baseline_deg']} | | |", ""]
     sup, base = result["epsilon"].get("theta regressor"), result["epsilon"].get("baseline (Wagner et al.)")
-    if sup and base and sup["median"] is not None and base["median"]:
-        gain = 100.0 * (1.0 - sup["median"] / base["median"])
+    gain = _gain_pct(sup and sup["median"], base and base["median"])
+    if gain is not None:
         word = "lower" if gain >= 0 else "higher"
         lines += [f"θ regressor vs baseline: median ε {abs(gain):.1f} % {word} (paper: ≈ 27 % lower; target ≥ 25 % lower).", ""]
     lines += _per_fold_table(result)

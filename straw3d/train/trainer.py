@@ -206,6 +206,8 @@ def train(kind: str, data_dir, fold: int, out_dir, preset: str = "paper", seed: 
     status = "done"
     bar = tqdm(range(start_epoch, cfg["epochs"]), desc=f"train {kind}", unit="epoch", disable=not progress,
                initial=start_epoch, total=cfg["epochs"])
+    use_aug = augment.enabled(cfg)
+    hm_size = cfg["heatmap_size"] if kind == "keypoints" else None  # regressors need no heatmap targets
     for epoch in bar:
         t0 = time.perf_counter()
         model.train()
@@ -214,8 +216,7 @@ def train(kind: str, data_dir, fold: int, out_dir, preset: str = "paper", seed: 
         losses = []
         for batch in _loader(ds, cfg, seed, epoch):
             batch = _to(batch, dev)
-            if augment.enabled(cfg):
-                hm_size = cfg["heatmap_size"] if kind == "keypoints" else None
+            if use_aug:
                 batch = augment.augment_batch(batch, cfg, aug_gen, heatmap_size=hm_size, sigma=cfg.get("sigma", 1.0))
             loss = step_loss(kind, model, batch, cfg, gen)
             opt.zero_grad(set_to_none=True)
