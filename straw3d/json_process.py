@@ -21,7 +21,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-_REPO_ROOT = Path(__file__).resolve().parents[1]
+from straw3d import REPO_ROOT
+
 
 
 @dataclass
@@ -54,7 +55,7 @@ def run_json_process(module: str, job, *, timeout_s: float | None = None, env: d
                 log_file.flush()  # before the child's own writes to the same file
             proc = subprocess.Popen([sys.executable, "-m", module, str(job_path), str(result_path)],
                                     stdout=log_file, stderr=subprocess.STDOUT, env={**os.environ, **(env or {})},
-                                    cwd=_REPO_ROOT)
+                                    cwd=REPO_ROOT)
             try:
                 finished = _wait(proc, timeout_s, poll, poll_interval_s)
             finally:

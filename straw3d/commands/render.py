@@ -7,9 +7,10 @@ from pathlib import Path
 
 import yaml
 
-REPO = Path(__file__).resolve().parents[2]
-DEFAULT_CONFIG = REPO / "configs" / "straw3d.yaml"
-DEMO_MESH = REPO / "samples" / "ycb_012_strawberry" / "textured.obj"
+from straw3d import REPO_ROOT
+
+DEFAULT_CONFIG = REPO_ROOT / "configs" / "straw3d.yaml"
+DEMO_MESH = REPO_ROOT / "samples" / "ycb_012_strawberry" / "textured.obj"
 DEMO_ID = "ycb_012"
 DEMO_ATTRIBUTION = ("YCB Object and Model Set, object 012 (strawberry), CC BY 4.0; "
                     "B. Calli et al., 'The YCB object and model set', 2015")
@@ -36,7 +37,7 @@ def register(subparsers) -> None:
         description="make demo: import samples/ycb_012_strawberry (YCB Object and Model Set, CC BY 4.0), "
                     "render its views with configs/straw3d.yaml, verify, and print where everything is.")
     d.add_argument("--out", required=True, metavar="DIR", help="output folder (replaced if it exists)")
-    d.add_argument("--config", help=f"config file (default {DEFAULT_CONFIG.relative_to(REPO)})")
+    d.add_argument("--config", help=f"config file (default {DEFAULT_CONFIG.relative_to(REPO_ROOT)})")
     d.add_argument("--seed", type=int)
     d.add_argument("--device", choices=["auto", "cpu", "gpu"])
     d.add_argument("--views", help="only these view indices (default: all)")
@@ -113,7 +114,7 @@ def _demo(args) -> int:
     cfg, seed, path = _config_and_seed(args)
     out = Path(args.out)
     t0 = time.perf_counter()
-    print(f"importing {DEMO_MESH.relative_to(REPO)} as berry '{DEMO_ID}' ({DEMO_ATTRIBUTION})")
+    print(f"importing {DEMO_MESH.relative_to(REPO_ROOT)} as berry '{DEMO_ID}' ({DEMO_ATTRIBUTION})")
     asset = import_mesh(DEMO_MESH, DEMO_ID, out / "berries", overwrite=True, ripeness="ripe",
                         source="YCB google_16k scan, samples/ycb_012_strawberry", licence="CC BY 4.0",
                         attribution=DEMO_ATTRIBUTION)

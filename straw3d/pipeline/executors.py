@@ -14,13 +14,12 @@ import concurrent.futures as cf
 import os
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Callable, Iterable
 
+from straw3d import REPO_ROOT
 from straw3d.errors import Straw3DError
 from straw3d.json_process import run_json_process
 
-_REPO_ROOT = Path(__file__).resolve().parents[2]
 
 
 @dataclass
@@ -53,7 +52,7 @@ def run_job_process(fn: str, kwargs: dict, log_path: str | None = None, timeout_
     ``ok: False`` with a message (and the log's tail), so the caller decides about retries.
     """
     t0 = time.time()
-    extra = [str(_REPO_ROOT)] + [str(p) for p in pythonpath or []]
+    extra = [str(REPO_ROOT)] + [str(p) for p in pythonpath or []]
     env = {"PYTHONPATH": os.pathsep.join(extra + ([os.environ["PYTHONPATH"]] if os.environ.get("PYTHONPATH") else []))}
     out = run_json_process("straw3d.pipeline.job_main", {"fn": fn, "kwargs": kwargs}, timeout_s=timeout_s, env=env,
                            log_path=log_path, log_header=header, tail_bytes=1500)

@@ -35,7 +35,7 @@ def render_settings(render_dict: dict) -> dict:
 @functools.lru_cache(maxsize=1)
 def code_version() -> str:
     """straw3d's version, bpy's version and a hash of the source that shapes the samples."""
-    root = Path(straw3d.__file__).resolve().parents[1]
+    root = straw3d.REPO_ROOT
     h = hashlib.sha256()
     for d in _CODE_DIRS:
         for p in sorted((root / d).rglob("*.py")):
