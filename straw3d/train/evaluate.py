@@ -81,13 +81,15 @@ def _batched(fn, images, bs=16):
 
 
 def _calibration_features(data_dir, berries):
+    """Contour features, ground-truth theta and key points (N, 2, 2) of the training berries:
+    one pass over their shards for both the calibration and the trivial predictor."""
     masks, kps, thetas = [], [], []
     for s in iter_samples(data_dir, berries):
         t = sample_targets(s)
         masks.append(s.mask)
         kps.append(t["keypoints"])
         thetas.append(float(t["angles"][1]))
-    return metrics.contour_features(masks, kps), np.array(thetas)
+    return metrics.contour_features(masks, kps), np.array(thetas), np.stack(kps)
 
 
 def evaluate_fold(data_dir, runs: dict[str, Run], progress=None) -> tuple[list[dict], dict]:
@@ -100,8 +102,7 @@ def evaluate_fold(data_dir, runs: dict[str, Run], progress=None) -> tuple[list[d
     e_kp = metrics.keypoint_errors(pred, test["kp"])
     e_phi = metrics.phi_errors(pred, test["phi"])
     # The trivial predictor: the mean key points of the training berries (what a model must beat).
-    train_feats, train_theta = _calibration_features(data_dir, fold["train_berries"])
-    train_kp = np.stack([sample_targets(s)["keypoints"] for s in iter_samples(data_dir, fold["train_berries"])])
+    train_feats, train_theta, train_kp = _calibration_features(data_dir, fold["train_berries"])
     e_trivial = metrics.keypoint_errors(np.broadcast_to(train_kp.mean(0), pred.shape), test["kp"])
     calibrated = metrics.calibrate_variants(train_feats, train_theta, int(size))
     feats = metrics.contour_features(test["masks"], pred)
