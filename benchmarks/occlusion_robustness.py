@@ -9,17 +9,22 @@ occluded training set, each tested on the clean and the occluded views of the sa
 below, everything else as configured, the same dataset seed). Both datasets must hold the same
 berries: one berry-grouped split of them (``--folds``, ``--split-seed``) is written to OUT/splits.json
 and both models train on fold ``--fold``'s training berries with it and are scored on its test
-berries, so no test berry is seen in training on either side. Each model trains a fixed number of
+berries, so no test berry is seen in training on either side. ``--fold 0 1 2`` trains and scores
+every fold named (each berry then tested once, by the models that did not see it) and adds the
+pooled cells over all their test views. Each model trains a fixed number of
 epochs (``--epochs``; no time limit: the figures must not depend on the machine's load) from
 ``--seed``. ``--size cpu-small`` is the cpu-small preset (with its visibility head);
 ``--size tiny`` shrinks it to check the script in a minute; ``--set KEY=VALUE ...`` changes single
-settings as ``straw3d train --set`` does (recorded in the run file's ``overrides``).
+settings as ``straw3d train --set`` does (recorded in the run file's ``overrides``). ``--resume``
+keeps the training runs already in OUT: a finished one is reused, an interrupted one continues from
+its last epoch (bit-identical, straw3d.train.trainer), and one whose dataset, config, seed or fold
+differ is refused; without it OUT's runs are trained again from scratch.
 
 Per cell: the median (± std) e_top and e_tip [px at 256], the errors per visibility status, the
 AUROC of p_visible and of the heatmap confidence per key point, and the error-vs-confidence curve
 (straw3d.train.evaluate.keypoint_summary). Everything goes to a run file,
 benchmarks/results/runs/occlusion-robustness-<time>.json (benchmarks/runfile.py), and the table to
-OUT/robustness.md. Passing the same dataset as --clean and --occluded runs the script end to end
+OUT/robustness.md (each fold's cells also to OUT/fold-<k>.json as soon as they are scored). Passing the same dataset as --clean and --occluded runs the script end to end
 without an occluded dataset (the run file says so: ``same_dataset``).
 """
 
@@ -114,7 +119,8 @@ def main(argv=None) -> int:
     ap.add_argument("--epochs", type=int, default=20)
     ap.add_argument("--set", nargs="*", metavar="KEY=VALUE", help="more preset overrides, as `straw3d train --set`")
     ap.add_argument("--folds", type=int, default=3)
-    ap.add_argument("--fold", type=int, default=0)
+    ap.add_argument("--fold", type=int, nargs="+", default=[0], help="fold(s) to train and score (pooled when several)")
+    ap.add_argument("--resume", action="store_true", help="reuse or continue the training runs already in --out")
     ap.add_argument("--split-seed", type=int, default=0)
     ap.add_argument("--seed", type=int, default=0, help="training seed (both arms)")
     ap.add_argument("--threads", type=int, default=2)
@@ -122,6 +128,8 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if bool(args.build) == bool(args.clean or args.occluded) or (not args.build and not (args.clean and args.occluded)):
         ap.error("give either --build N or both --clean and --occluded")
+    if len(set(args.fold)) != len(args.fold) or not all(0 <= f < args.folds for f in args.fold):
+        ap.error(f"--fold: distinct folds in 0..{args.folds - 1} (--folds {args.folds}), got {args.fold}")
 
     import torch
 
@@ -147,39 +155,50 @@ def main(argv=None) -> int:
     splits = sp.make_splits(berries["clean"], k=args.folds, seed=args.split_seed)
     splits_file = out / "splits.json"
     atomic.write_json(splits_file, splits)
-    fold = sp.fold_members(splits, args.fold)
     over = _overrides(args)
 
-    runs, train_rec = {}, {}
-    for arm in ARMS:
-        run_dir = out / f"keypoints-{arm}"
-        if run_dir.exists():
-            import shutil
+    train_rec, per_fold, all_rows = {}, {}, {f"{tr}->{te}": [] for tr in ARMS for te in ARMS}
+    for k in args.fold:
+        fold = sp.fold_members(splits, k)
+        runs = {}
+        for arm in ARMS:
+            # One folder per fold; fold 0 alone keeps the layout of single-fold runs.
+            run_dir = out / f"keypoints-{arm}" if args.fold == [0] else out / f"fold-{k}" / f"keypoints-{arm}"
+            if run_dir.exists() and not args.resume:
+                import shutil
 
-            shutil.rmtree(run_dir)
-        train("keypoints", data[arm], args.fold, run_dir, "cpu-small", seed=args.seed, overrides=over,
-              progress=False, device="cpu", splits_file=splits_file)
-        rec = json.loads((run_dir / "run.json").read_text())
-        train_rec[arm] = {"run": str(run_dir), "dataset": str(data[arm]), "seed": rec["seed"], "train_s": rec["train_s"],
-                          "epochs_done": rec["epochs_done"], "final_loss": rec["history"][-1]["loss"],
-                          "status": rec["status"], "config": rec["config"]}
-        runs[arm] = load_run(run_dir)
-        print(f"trained on {arm}: {rec['epochs_done']} epochs, {rec['train_s']:.0f} s", flush=True)
-
-    cells = {}
-    for tr in ARMS:
-        for te in ARMS:
-            rows = keypoint_rows(data[te], runs[tr], fold["test_berries"])
-            cells[f"{tr}->{te}"] = keypoint_summary(rows)
+                shutil.rmtree(run_dir)
+            train("keypoints", data[arm], k, run_dir, "cpu-small", seed=args.seed, overrides=over,
+                  progress=False, device="cpu", splits_file=splits_file, resume=args.resume)
+            rec = json.loads((run_dir / "run.json").read_text())
+            train_rec[f"fold-{k}/{arm}"] = {
+                "run": str(run_dir), "dataset": str(data[arm]), "fold": k, "seed": rec["seed"],
+                "train_s": rec["train_s"], "epochs_done": rec["epochs_done"], "final_loss": rec["history"][-1]["loss"],
+                "status": rec["status"], "config": rec["config"]}
+            runs[arm] = load_run(run_dir)
+            print(f"fold {k}: trained on {arm}: {rec['epochs_done']} epochs, {rec['train_s']:.0f} s", flush=True)
+        cells = {}
+        for tr in ARMS:
+            for te in ARMS:
+                rows = keypoint_rows(data[te], runs[tr], fold["test_berries"])
+                all_rows[f"{tr}->{te}"] += rows
+                cells[f"{tr}->{te}"] = keypoint_summary(rows)
+        per_fold[k] = {"train_berries": fold["train_berries"], "test_berries": fold["test_berries"], "cells": cells}
+        atomic.write_json(out / f"fold-{k}.json", per_fold[k])
+    pooled = {key: keypoint_summary(rows) for key, rows in all_rows.items()}
+    cells = pooled if len(args.fold) > 1 else per_fold[args.fold[0]]["cells"]
+    test_berries = sorted(b for f in per_fold.values() for b in f["test_berries"])
     figures = {
         "datasets": {arm: {"path": str(d.resolve()), "manifest_sha256": manifest_hash(d)} for arm, d in data.items()},
         "same_dataset": data["clean"].resolve() == data["occluded"].resolve(),
-        "split": {"k": args.folds, "split_seed": args.split_seed, "fold": args.fold, "grouped_by": "berry",
-                  "train_berries": fold["train_berries"], "test_berries": fold["test_berries"]},
+        "split": {"k": args.folds, "split_seed": args.split_seed, "folds": args.fold, "grouped_by": "berry",
+                  "per_fold": {str(k): {"train_berries": f["train_berries"], "test_berries": f["test_berries"]}
+                               for k, f in per_fold.items()}},
         "size": args.size, "overrides": over, "training_seed": args.seed, "data_seed": args.data_seed,
         "built": bool(args.build), "view_grid": {"theta_num": args.theta_num, "n_phi": args.n_phi,
                                                  "samples": args.samples} if args.build else None,
-        "train": train_rec, "cells": cells,
+        "train": train_rec, "cells": cells, "pooled_over_folds": len(args.fold) > 1,
+        "per_fold_cells": {str(k): f["cells"] for k, f in per_fold.items()} if len(args.fold) > 1 else None,
         "table": {k: {"n": c["n"], "e_top_median": c["e_top"]["median"], "e_tip_median": c["e_tip"]["median"],
                       "auroc_p_visible": {n: (c["visibility_auroc"] or {}).get("p_visible", {}).get(n, {}).get("auroc")
                                           for n in ("top", "tip", "both")},
@@ -189,11 +208,15 @@ def main(argv=None) -> int:
     }
     path = rf.write(figures)
     md = ["# Occlusion robustness (2 × 2)", "", f"Run file: `{path.relative_to(REPO) if path.is_relative_to(REPO) else path}`; "
-          f"fold {args.fold} of {args.folds} grouped by berry (split seed {args.split_seed}), "
-          f"{len(fold['test_berries'])} test berries; {args.size}, {args.epochs} epochs, seed {args.seed}.", ""]
+          f"fold(s) {' '.join(map(str, args.fold))} of {args.folds} grouped by berry (split seed {args.split_seed})"
+          f"{', pooled' if len(args.fold) > 1 else ''}, {len(test_berries)} test berries; {args.size}, "
+          f"{args.epochs} epochs, seed {args.seed}.", ""]
     if figures["same_dataset"]:
         md += ["**The same dataset on both sides** (a check of the script, not the robustness result).", ""]
     md += _table(cells) + [""]
+    if len(args.fold) > 1:
+        for k, f in per_fold.items():
+            md += [f"Fold {k} alone ({len(f['test_berries'])} test berries):", ""] + _table(f["cells"]) + [""]
     atomic.write_text(out / "robustness.md", "\n".join(md))
     print("\n".join(md))
     return 0
