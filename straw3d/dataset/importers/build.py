@@ -172,6 +172,12 @@ def crop_berries(photo: PhotoRecord, pid: str, rgb: np.ndarray, margin: float, o
                        "annotation": b.annotation, "photo_size": list(size), "mask": mask_source if m is not None else None,
                        "keypoints_px": {"top": [float(b.top[0]), float(b.top[1])], "tip": [float(b.tip[0]), float(b.tip[1])]}},
         }
+        # Only when the file had them (a Straw3D export of a scene dataset): other imports unchanged.
+        if b.picking_point is not None:
+            meta["source"]["picking_point_px"] = [float(b.picking_point[0]), float(b.picking_point[1]),
+                                                  int(b.picking_point[2])]
+        if b.occlusion is not None:
+            meta["source"]["occlusion"] = b.occlusion
         samples.append(Sample(sample_key(pid, i), crop, m, meta))
     return samples
 

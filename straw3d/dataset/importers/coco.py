@@ -6,6 +6,10 @@ point names, 0-based for ``--top``/``--tip`` indices) and ``annotations`` (``key
 ``[x, y, w, h]``; ``segmentation`` as polygons or RLE, compressed or not; ``iscrowd``: CVAT
 marks its RLE masks so, which is why a crowd annotation with key points still counts as a berry).
 
+A file written by ``export-coco`` from a scene dataset (docs/dataset_format.md, "COCO export") may
+have a ``picking_point`` key point and an ``occlusion`` field per annotation: both are kept in the
+crop's ``source`` (``picking_point_px``, ``occlusion``); files without them read as before.
+
 Coordinates: COCO key points are pixel-centre coordinates (what ``export-coco`` writes and
 detectron2 assumes), boxes and polygons corner coordinates. Annotations of a category named like
 ``--calyx-label`` (default ``calyx``) are cut out of the berry whose box holds their centre.
@@ -93,6 +97,7 @@ def read_coco(paths, mapping: KeypointMapping, images_dir=None, berry_labels=Non
                              + f" (categories: {[c.get('name') for c in cats.values()]})", field="categories")
         index = {cid: mapping.indices(c["keypoints"], len(c["keypoints"]), f"{path}: category {c.get('name')!r}")
                  for cid, c in berry_cats.items()}
+        picking = {cid: _picking_index(c["keypoints"], index[cid]) for cid, c in berry_cats.items()}
         calyx_cats = {cid for cid, c in cats.items() if c.get("name") == calyx_label and cid not in berry_cats}
         by_image: dict = {}
         for ann in doc["annotations"]:
@@ -116,14 +121,21 @@ def read_coco(paths, mapping: KeypointMapping, images_dir=None, berry_labels=Non
                 continue
             calyx = [a for a in anns if a.get("category_id") in calyx_cats]
             for ann in berries_anns:
-                rec = _berry(ann, index[ann["category_id"]], size, path, photo, ignored)
+                rec = _berry(ann, index[ann["category_id"]], size, path, photo, ignored, picking[ann["category_id"]])
                 if rec is not None:
                     photo.berries.append(rec)
             _cut_calyx(photo, calyx, size)
     return photos, ignored
 
 
-def _berry(ann, idx, size, path, photo, ignored) -> BerryRecord | None:
+def _picking_index(names, idx) -> int | None:
+    """Index of the key point named ``picking_point`` (export-coco's third point), unless it is
+    mapped to the top or the tip."""
+    i = names.index("picking_point") if "picking_point" in names else None
+    return None if i in idx else i
+
+
+def _berry(ann, idx, size, path, photo, ignored, picking=None) -> BerryRecord | None:
     what = f"annotation {ann.get('id')} (image {ann.get('image_id')})"
     kps = ann.get("keypoints")
     # CVAT writes a mask as an RLE with iscrowd = 1; a crowd annotation with labelled key points is
@@ -152,6 +164,12 @@ def _berry(ann, idx, size, path, photo, ignored) -> BerryRecord | None:
         bx, by, bw, bh = (float(t) for t in ann["bbox"])
         box = (bx, by, bx + bw, by + bh)
     rec = BerryRecord(annotation=what, top=pts["top"], tip=pts["tip"], box=box)
+    if picking is not None and len(kps) >= 3 * (picking + 1):
+        x, y, v = (float(t) for t in kps[3 * picking:3 * picking + 3])
+        if v > 0:  # v = 0: outside the image or not labelled, nothing to keep
+            rec.picking_point = (x, y, 1 if v >= 2 else 0)
+    if isinstance(ann.get("occlusion"), dict):
+        rec.occlusion = ann["occlusion"]
     seg = ann.get("segmentation")
     try:
         if isinstance(seg, list) and _polygons(seg):

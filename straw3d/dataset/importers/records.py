@@ -47,6 +47,11 @@ class BerryRecord:
     holes: list[np.ndarray] = field(default_factory=list)  # calyx outlines to cut out
     mask: np.ndarray | None = None  # full-photo bool mask (RLE, mask file)
     mask_source: str | None = None  # "polygon", "rle", "mask file <path>", "labelme mask"
+    # What a Straw3D COCO export of a scene sample adds (kept in the crop's ``source``): the
+    # picking point (u, v, visible) in photo pixel-centre coordinates, and the annotation's
+    # ``occlusion`` field (occluded_fraction, keypoint_status, occluded_by) as written.
+    picking_point: tuple[float, float, int] | None = None
+    occlusion: dict | None = None
 
     @property
     def masked(self) -> bool:
