@@ -83,3 +83,31 @@ def test_coco_export(ellipsoid_dataset, ellipsoid_samples):
     assert sorted(im["id"] for im in doc["images"]) == list(range(1, len(ellipsoid_samples) + 1))
     flags = [f for a in doc["annotations"] for f in a["keypoints"][2::3]]
     assert 1 in flags and 2 in flags  # the fixture has hidden and visible tops
+
+
+def test_coco_visibility_flags_follow_the_keypoint_status():
+    """v = 2 visible, 1 labelled but hidden (self-occluded or occluded), 0 absent (outside the image,
+    or a key point the sample has not); a sample without stored statuses maps its visible flags."""
+    from straw3d.dataset.coco import CATEGORY_PICKING, coco_keypoints
+
+    meta = {"image_size": [64, 64],
+            "keypoints": {"top": [10.0, 12.0, 1], "tip": [30.0, 40.0, 0], "picking_point": [20.0, 5.0, 0]},
+            "keypoint_status": {"top": "visible", "tip": "self_occluded", "picking_point": "occluded"}}
+    kps, n = coco_keypoints(meta, CATEGORY_PICKING["keypoints"])
+    assert kps == [10.0, 12.0, 2, 30.0, 40.0, 1, 20.0, 5.0, 1] and n == 3
+    meta["keypoints"]["picking_point"] = [20.0, -3.0, 0]  # the stem leaves the crop
+    assert coco_keypoints(meta, CATEGORY_PICKING["keypoints"])[0][6:] == [0.0, 0.0, 0]
+    plain = {"image_size": [64, 64], "keypoints": {"top": [10.0, 12.0, 0], "tip": [30.0, 40.0, 1]}}
+    assert coco_keypoints(plain) == ([10.0, 12.0, 1, 30.0, 40.0, 2], 2)
+    assert coco_keypoints(plain, CATEGORY_PICKING["keypoints"])[0][6:] == [0.0, 0.0, 0]  # no picking point
+
+
+def test_coco_export_without_occlusion_labels_is_as_before(ellipsoid_dataset):
+    """A dataset without a scene: the category and the annotation fields (names and order) of the
+    export before issue 16; no amodal or occlusion field."""
+    doc = json.loads(export_coco(ellipsoid_dataset, progress=False).read_text())
+    assert doc["categories"] == [{"id": 1, "name": "strawberry", "supercategory": "fruit",
+                                  "keypoints": ["top", "tip"], "skeleton": [[1, 2]]}]
+    for ann in doc["annotations"]:
+        assert list(ann) == ["id", "image_id", "category_id", "iscrowd", "keypoints", "num_keypoints", "bbox",
+                             "area", "segmentation", "angles_deg", "direction_cam"]

@@ -287,7 +287,7 @@ def test_occluded_config_builds_and_renders_a_verified_dataset(tmp_path, tiny_be
     doc["build"].update(berries=str(berries), out=str(tmp_path / "built"), workers=1)
     config = tmp_path / "occluded.yaml"
     config.write_text(yaml.safe_dump(doc))
-    assert main(["build", "--config", str(config), "--no-progress"]) == 0
+    assert main(["build", "--config", str(config)]) == 0
     assert main(["render", str(berries / "b0"), "--out", str(tmp_path / "rendered"), "--config", str(config),
                  "--views", "1,3"]) == 0
     for out, n in ((tmp_path / "built", 8), (tmp_path / "rendered", 2)):
@@ -348,3 +348,79 @@ def test_build_keys_scene_shards_on_the_neighbour_berries(tmp_path, tiny_berries
     after = _with_neighbours(cfg, cfg.render.to_dict())
     assert after["scene_neighbour_hashes"]["b1"] != before["scene_neighbour_hashes"]["b1"]
     assert after["scene_neighbour_hashes"]["b0"] == before["scene_neighbour_hashes"]["b0"]
+
+
+# ---- COCO export and import of the occlusion labels ---------------------------------------------
+
+@pytest.mark.blender
+def test_coco_export_carries_the_occlusion_labels_and_imports_back(rendered_scene, tmp_path):
+    """Scene samples -> export-coco -> import-annotations: the statuses become v flags (2 visible,
+    1 hidden) and come back as the crops' visible flags; the picking point is the third key point
+    and comes back in ``source.picking_point_px``; visible and amodal masks are ``segmentation`` and
+    ``a_segm``; ``occlusion`` is the sample's labels. Without the extra fields the file imports as a
+    plain COCO file. (Mutant seen failing: the export without the picking point.)"""
+    from straw3d.cli import main
+    from straw3d.dataset.coco import export_coco
+    from straw3d.dataset.torch_data import iter_samples
+    from straw3d.dataset.verify import verify_dataset
+    from straw3d.dataset.writer import finalize_dataset, write_berry_shards
+
+    samples = rendered_scene.with_scene
+    asset = rendered_scene.asset
+    root = tmp_path / "scene"
+    infos = write_berry_shards(samples, root / "shards", asset.id)
+    finalize_dataset(root, infos, [asset], {"render": rendered_scene.config.to_dict()}, {"dataset_seed": RENDER_TEST_SEED})
+    ann_path = export_coco(root, tmp_path / "coco" / "annotations.json", progress=False)
+    doc = json.loads(ann_path.read_text())
+    (cat,) = doc["categories"]
+    assert cat["keypoints"] == ["top", "tip", "picking_point"] and cat["skeleton"] == [[1, 2], [1, 3]]
+    by_key = {s.key: s for s in samples}
+    images = {im["id"]: im["file_name"].removesuffix(".png") for im in doc["images"]}
+    flag = {"visible": 2, "self_occluded": 1, "occluded": 1}
+    hidden = 0
+    for ann in doc["annotations"]:
+        s = by_key[images[ann["image_id"]]]
+        for i, name in enumerate(cat["keypoints"]):
+            u, v, _ = s.meta["keypoints"][name]
+            inside = -0.5 <= u <= 255.5 and -0.5 <= v <= 255.5
+            want = flag[s.meta["keypoint_status"][name]] if inside else 0
+            assert ann["keypoints"][3 * i + 2] == want, (s.key, name)
+            hidden += want == 1
+        assert ann["area"] == (s.mask > 0).sum() and ann["a_area"] == (s.amodal > 0).sum() > ann["area"]
+        assert ann["occlusion"] == {k: s.meta[k] for k in ("occluded_fraction", "keypoint_status", "occluded_by")}
+    assert hidden >= 1  # the fixture has hidden key points (the tip behind a leaf in view 12)
+
+    out = tmp_path / "imported"
+    assert main(["import-annotations", str(ann_path), "--format", "coco", "--top", "top", "--tip", "tip",
+                 "--out", str(out)]) == 0
+    assert verify_dataset(out) == []
+    back = list(iter_samples(out))
+    assert len(back) == len(samples)
+    n_pick = 0
+    for b in back:
+        s = by_key[b.meta["source"]["photo"].removesuffix(".png")]
+        for name in ("top", "tip"):  # status -> v flag -> the crop's visible flag
+            assert b.meta["keypoints"][name][2] == int(s.meta["keypoint_status"][name] == "visible"), (s.key, name)
+        assert b.meta["source"]["occlusion"]["keypoint_status"] == s.meta["keypoint_status"]
+        u, v, _ = s.meta["keypoints"]["picking_point"]
+        if -0.5 <= u <= 255.5 and -0.5 <= v <= 255.5:
+            assert b.meta["source"]["picking_point_px"] == pytest.approx(
+                [u, v, int(s.meta["keypoint_status"]["picking_point"] == "visible")])
+            n_pick += 1
+        else:
+            assert "picking_point_px" not in b.meta["source"]
+    assert n_pick >= 1
+
+    # The same file without the occlusion fields and the third key point: a plain COCO import.
+    for ann in doc["annotations"]:
+        for k in ("occlusion", "a_segm", "a_bbox", "a_area"):
+            ann.pop(k)
+        ann["keypoints"] = ann["keypoints"][:6]
+    cat["keypoints"], cat["skeleton"] = cat["keypoints"][:2], [[1, 2]]
+    ann_path.write_text(json.dumps(doc))
+    plain = tmp_path / "plain"
+    assert main(["import-annotations", str(ann_path), "--format", "coco", "--top", "top", "--tip", "tip",
+                 "--out", str(plain)]) == 0
+    again = list(iter_samples(plain))
+    assert [a.meta["keypoints"] for a in again] == [b.meta["keypoints"] for b in back]
+    assert not any({"occlusion", "picking_point_px"} & set(a.meta["source"]) for a in again)
