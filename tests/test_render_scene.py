@@ -149,6 +149,27 @@ def test_keypoint_status_from_ray_casts_names_the_occluder():
     assert st[0] == ("visible", None)
 
 
+def test_on_the_theta_grid_no_camera_sees_the_top_through_its_stem(tmp_path):
+    """Why ``occluded_by.top`` is never ``peduncle`` (docs/render.md, "Scene"): every planned camera
+    (theta in [0, 90], aimed at the top-tip midpoint) is on the tip's side of the top's plane and
+    the stem on the other, so no ray to the top crosses the stem. (Mutant seen failing: the stem
+    grown along -y, into the fruit.)"""
+    from straw3d.render.visibility import first_hits
+
+    asset, v, f = _ellipsoid(tmp_path)
+    cfg = RenderConfig.from_dict({"scene": {**SCENE, "peduncle": {"enabled": True, "bend_deg": [50.0, 50.0]}},
+                                  "theta": {"start": 0.0, "stop": 90.0, "num": 12}, "n_phi": 7})
+    axis = (asset.top - asset.tip) / np.linalg.norm(asset.top - asset.tip)
+    stem = sc.peduncle(RENDER_TEST_SEED, asset.id, asset.top, cfg).mesh
+    assert ((stem.vertices - asset.top) @ axis).min() > -1e-12  # the stem is above the top's plane
+    for view in plan_views(asset, cfg, RENDER_TEST_SEED, vertices=v):
+        c = -view.R_obj2cam.T @ view.t_obj2cam
+        assert (c - asset.top) @ axis < 0, view.view_index  # the camera below it
+        d = asset.top - c
+        dist = np.linalg.norm(d)  # the ray goes on past the top, into the stem's far wall: hits beyond
+        assert first_hits(c, d / dist, stem.vertices, stem.faces)[0] > dist, view.view_index
+
+
 # ---- real Blender: the independent per-pixel check ---------------------------------------------
 
 def _band(mask):
