@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from straw3d.dataset.coco import PICKING_POINT
 from straw3d.dataset.importers.assign import Owner, assign_nearest
 from straw3d.dataset.importers.records import BerryRecord, KeypointMapping, PhotoRecord, Problem, in_image, resolve_image
 from straw3d.errors import InputError
@@ -131,7 +132,7 @@ def read_coco(paths, mapping: KeypointMapping, images_dir=None, berry_labels=Non
 def _picking_index(names, idx) -> int | None:
     """Index of the key point named ``picking_point`` (export-coco's third point), unless it is
     mapped to the top or the tip."""
-    i = names.index("picking_point") if "picking_point" in names else None
+    i = names.index(PICKING_POINT) if PICKING_POINT in names else None
     return None if i in idx else i
 
 
