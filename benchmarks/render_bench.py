@@ -36,6 +36,7 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 from runfile import RunFile  # noqa: E402
 
 from straw3d.berries.render_mesh import load_render_mesh  # noqa: E402
+from straw3d.geometry.camera import PinholeCamera  # noqa: E402
 from straw3d.render.config import RenderConfig  # noqa: E402
 from straw3d.render.plan import plan_views  # noqa: E402
 from straw3d.render.views import composite, render_berry, render_views  # noqa: E402
@@ -82,10 +83,11 @@ def variants(base: RenderConfig) -> list[Variant]:
 
 def naive_view(view):
     """The same view framed in a 512x512 image whose middle quarter is the 256 crop."""
-    K = view.K.copy()
+    c = view.camera
+    K = c.K.copy()
     K[0, 2] += 128
     K[1, 2] += 128
-    return dataclasses.replace(view, K=K, image_size=512)
+    return dataclasses.replace(view, camera=PinholeCamera(K, c.R, c.t, 512, 512))
 
 
 def to8(rgba):
@@ -101,8 +103,8 @@ def psnr(img, ref, mask) -> float:
 def reference(rmesh, views, base: RenderConfig, cache: Path):
     cfg = dataclasses.replace(base, samples=512, adaptive=False, denoise=False, texture_max_px=0,
                               **BLENDER_DEFAULT_PATHS)
-    key = hashlib.sha256(json.dumps([cfg.to_dict(), [v.to_job() for v in views],
-                                     [v.seed for v in views]], sort_keys=True).encode()).hexdigest()[:16]
+    key = hashlib.sha256(json.dumps([cfg.to_dict(), [v.camera.to_dict() for v in views],
+                                     [v.lighting for v in views], [v.seed for v in views]], sort_keys=True).encode()).hexdigest()[:16]
     path = cache / f"ref-{key}.npz"
     if path.exists():
         return np.load(path)["rgba"], None

@@ -5,12 +5,11 @@ Run as ``python -m blender_scripts.capture JOB.json RESULT.json`` (through
 the PNGs into photos (background, sensor noise, JPEG, EXIF). Everything geometric (cameras, picks,
 sun directions) is decided there in numpy; this script only builds and renders the scene.
 
-Job: ``{"mesh": {"vertices", "faces", "uv": .npy paths, "texture": png}, "picks": [{"start",
-"end", "radius"}], "views": [{"name", "K", "R", "t", "width", "height", "sun_direction"}],
-"out_dir", "samples", "sensor_width_mm", "sun": {...}, "sky": {...}, "material": {...}}``; optional
-``"props": [{"name", "vertices", "faces", "uv", "texture", "roughness"}]``: textured flat objects
-(the calibration board) fixed to the berry's frame; optional
-``"scene"`` (``photogrammetry.capture.plan_scene``): a textured table, a turntable disc, boxes and a
+Job: a ``straw3d.blender_jobs.CaptureJob``: the mesh (``vertices``, ``faces``, ``uv`` .npy paths,
+``texture`` png), the picks, per photo its camera (a ``PinholeCamera`` named for the photo) and
+sun direction, samples, sun and sky; ``props`` (``[{"name", "vertices", "faces", "uv", "texture",
+"roughness"}]``): textured flat objects (the calibration board) fixed to the berry's frame; optional
+``scene`` (``photogrammetry.capture.plan_scene``): a textured table, a turntable disc, boxes and a
 backdrop wall around the berry, rendered opaque instead of on a transparent film and denoised
 (OpenImageDenoise): at 10 samples the light bounced off the boxes and the wall is grain, and
 SIFT spends its features on grain.
@@ -28,7 +27,7 @@ import mathutils
 import numpy as np
 
 from blender_scripts import scene as sc
-from straw3d.geometry.camera import opencv_to_blender
+from straw3d.blender_jobs import CaptureJob
 
 
 def _pick(name: str, start, end, radius: float, material):
@@ -90,29 +89,29 @@ def build_scene(spec: dict) -> None:
 
 
 def main(job_path: str, result_path: str) -> None:
-    job = json.loads(Path(job_path).read_text())
-    views = job["views"]
+    job = CaptureJob.read(job_path)
+    views = job.views
     scene = sc.reset_scene("CYCLES")
     threads = int(os.environ.get("STRAW3D_BLENDER_THREADS", "0") or 0)
-    sc.configure_cycles(scene, width=views[0]["width"], height=views[0]["height"], samples=int(job["samples"]),
-                        adaptive=True, adaptive_threshold=0.02, denoise=bool(job.get("scene")), threads=threads,
-                        transparent=not job.get("scene"))
-    device = sc.select_device(scene, job.get("device", "cpu"))
+    sc.configure_cycles(scene, width=views[0].camera.width, height=views[0].camera.height,
+                        samples=int(job.samples), adaptive=True, adaptive_threshold=0.02, denoise=bool(job.scene),
+                        threads=threads, transparent=not job.scene)
+    device = sc.select_device(scene, job.device)
     sc.set_png_output(scene, "8")
 
-    m = job["mesh"]
-    mat = job.get("material", {})
+    m = job.mesh
+    mat = job.material
     berry = sc.mesh_object("berry", np.load(m["vertices"]), np.load(m["faces"]), uv=np.load(m["uv"]))
     berry.data.materials.append(sc.texture_material("berry", m["texture"], kind="principled",
                                                     roughness=float(mat.get("roughness", 0.45)),
                                                     specular=float(mat.get("specular", 0.5))))
-    wood = sc.flat_material("pick", job.get("pick_rgb", [0.72, 0.58, 0.40]), roughness=0.7)
-    for i, p in enumerate(job["picks"]):
+    wood = sc.flat_material("pick", job.pick_rgb, roughness=0.7)
+    for i, p in enumerate(job.picks):
         _pick(f"pick_{i}", p["start"], p["end"], p["radius"], wood)
 
-    if job.get("scene"):
-        build_scene(job["scene"])
-    for p in job.get("props", []):
+    if job.scene:
+        build_scene(job.scene)
+    for p in job.props:
         obj = sc.mesh_object(p["name"], np.array(p["vertices"]), np.array(p["faces"]), uv=np.array(p["uv"]),
                              smooth=False)
         obj.data.materials.append(sc.texture_material(p["name"], p["texture"], kind="principled",
@@ -120,16 +119,14 @@ def main(job_path: str, result_path: str) -> None:
 
     light = sc.OutdoorLight(scene)
     cam = sc.camera_object(scene)
-    sun, sky = job["sun"], job["sky"]
-    out_dir = Path(job["out_dir"])
+    sun, sky = job.sun, job.sky
+    out_dir = Path(job.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     files, t0 = [], time.perf_counter()
     for v in views:
-        bc = opencv_to_blender(np.array(v["K"]), np.array(v["R"]), np.array(v["t"]), v["width"], v["height"],
-                               sensor_width_mm=float(job["sensor_width_mm"]))
-        sc.set_camera(scene, cam, bc)
-        light.set(v["sun_direction"], sun["strength"], sun["color"], sun["angle_deg"], sky["color"], sky["strength"])
-        path = out_dir / (Path(v["name"]).stem + ".png")
+        sc.set_camera(scene, cam, v.camera.to_blender(sensor_width_mm=float(job.sensor_width_mm)))
+        light.set(v.sun_direction, sun["strength"], sun["color"], sun["angle_deg"], sky["color"], sky["strength"])
+        path = out_dir / (Path(v.camera.name).stem + ".png")
         sc.render_to(scene, str(path))
         files.append(str(path))
     result = {"files": files, "seconds": time.perf_counter() - t0, "device": device,

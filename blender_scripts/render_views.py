@@ -1,10 +1,10 @@
 """Blender worker: render a list of views of one berry mesh to RGBA PNGs.
 
 Run as ``python -m blender_scripts.render_views JOB.json RESULT.json`` (through
-``straw3d.processes.run_blender_script``). The job is written by ``straw3d.render.views``:
-the mesh as numpy arrays (so face order is the asset's), a texture PNG, Cycles settings, and per
-view the OpenCV camera (K, R_obj2cam, t_obj2cam) and lighting. One process renders every view,
-with persistent data, so the scene and its BVH are built once.
+``straw3d.processes.run_blender_script``). The job is a ``straw3d.blender_jobs.RenderJob`` written
+by ``straw3d.render.views``: the mesh as numpy arrays (so face order is the asset's), a texture
+PNG, Cycles settings, and per view the camera (a ``PinholeCamera``, OpenCV) and lighting. One
+process renders every view, with persistent data, so the scene and its BVH are built once.
 """
 
 import bpy  # noqa: I001  (first: bpy must load before anything bundling another Embree)
@@ -19,7 +19,7 @@ import mathutils
 import numpy as np
 
 from blender_scripts import scene as sc
-from straw3d.geometry.camera import opencv_to_blender
+from straw3d.blender_jobs import RenderJob
 
 
 def _write_json(path: Path, obj) -> None:
@@ -36,7 +36,7 @@ class SceneObjects:
     gets the k-th object sharing that mesh. Objects not used by a view are hidden from render.
     """
 
-    def __init__(self, scene, job: dict):
+    def __init__(self, scene, job: dict):  # RenderJob.scene
         self.scene, self.job = scene, job
         self.data, self.objects, self.used = {}, {}, []
         self.materials = {}
@@ -110,61 +110,57 @@ class SceneObjects:
 
 def main(job_path: str, result_path: str) -> None:
     t_start = time.perf_counter()
-    job = json.loads(Path(job_path).read_text())
-    out_dir = Path(job["out_dir"])
+    job = RenderJob.read(job_path)
+    out_dir = Path(job.out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    progress = Path(job["progress_path"]) if job.get("progress_path") else None
+    progress = Path(job.progress_path) if job.progress_path else None
 
     scene = sc.reset_scene("CYCLES")
-    threads = int(job.get("threads") or os.environ.get("STRAW3D_BLENDER_THREADS") or 0)
-    cyc = job["cycles"]
-    first = job["views"][0]
-    sc.configure_cycles(scene, width=first["image_size"], height=first["image_size"], threads=threads,
-                        overrides=job.get("cycles_overrides"), **cyc)
-    device = sc.select_device(scene, job.get("device", "auto"))
+    threads = int(job.threads or os.environ.get("STRAW3D_BLENDER_THREADS") or 0)
+    first = job.views[0].camera
+    sc.configure_cycles(scene, width=first.width, height=first.height, threads=threads,
+                        overrides=job.cycles_overrides, **job.cycles)
+    device = sc.select_device(scene, job.device)
     print(f"straw3d render_views: device {device}", flush=True)
     sc.set_png_output(scene, "16")
 
-    arrays = np.load(job["mesh_npz"], allow_pickle=False)
+    arrays = np.load(job.mesh_npz, allow_pickle=False)
     berry = sc.mesh_object("berry", arrays["vertices"], arrays["faces"], arrays["uv"])
-    mat = job["material"]
-    berry.data.materials.append(sc.texture_material("fruit", job["texture"], mat["kind"], mat["roughness"],
+    mat = job.material
+    berry.data.materials.append(sc.texture_material("fruit", job.texture, mat["kind"], mat["roughness"],
                                                     normal_map=mat.get("normal_map"),
                                                     normal_strength=mat.get("normal_strength", 1.0),
                                                     subsurface=mat.get("subsurface")))
-    calyx = np.asarray(job.get("holdout_faces") or [], dtype=np.int64)
+    calyx = np.asarray(job.holdout_faces, dtype=np.int64)
     if calyx.size:
         berry.data.materials.append(sc.holdout_material("calyx_holdout"))
         sc.set_face_materials(berry, calyx, 1)
 
     light = sc.OutdoorLight(scene)
-    sc.apply_overrides(scene, job.get("cycles_overrides"))  # again, now that the world exists
+    sc.apply_overrides(scene, job.cycles_overrides)  # again, now that the world exists
     cam = sc.camera_object(scene)
-    probe = job.get("probe_points") or []
+    probe = job.probe_points
     setup_s = time.perf_counter() - t_start
 
-    scene_objs = SceneObjects(scene, job["scene"]) if job.get("scene") else None
+    scene_objs = SceneObjects(scene, job.scene) if job.scene else None
 
     results = []
-    for n, view in enumerate(job["views"]):
-        size = int(view["image_size"])
-        bc = opencv_to_blender(np.array(view["K"]), np.array(view["R_obj2cam"]), np.array(view["t_obj2cam"]),
-                               size, size, sensor_width_mm=float(job["sensor_width_mm"]))
-        sc.set_camera(scene, cam, bc)
-        L = view["lighting"]
+    for n, view in enumerate(job.views):
+        sc.set_camera(scene, cam, view.camera.to_blender(sensor_width_mm=float(job.sensor_width_mm)))
+        L = view.lighting
         light.set(L["sun_direction_obj"], L["sun_strength"], L["sun_color_rgb"], L["sun_angle_deg"],
                   L["sky_color_rgb"], L["sky_strength"])
         # Noise pattern from the view's seed: the same job renders the same pixels.
-        scene.cycles.seed = int(view.get("seed", 0)) & 0x7FFFFFFF
-        path = out_dir / f"view_{int(view['view_index']):04d}.png"
+        scene.cycles.seed = int(view.seed) & 0x7FFFFFFF
+        path = out_dir / f"view_{int(view.view_index):04d}.png"
         t0 = time.perf_counter()
         if scene_objs is not None:
-            scene_objs.show(view.get("occluders") or [])
+            scene_objs.show(view.occluders)
         sc.render_to(scene, path)
-        rec = {"view_index": view["view_index"], "image": str(path)}
+        rec = {"view_index": view.view_index, "image": str(path)}
         if scene_objs is not None:
             t1 = time.perf_counter()
-            rec.update(scene_objs.mask_passes(out_dir / f"view_{int(view['view_index']):04d}"))
+            rec.update(scene_objs.mask_passes(out_dir / f"view_{int(view.view_index):04d}"))
             rec["mask_seconds"] = time.perf_counter() - t1
         dt = time.perf_counter() - t0
         rec.update(seconds=dt, rss_mb=sc.rss_mb())
@@ -172,7 +168,7 @@ def main(job_path: str, result_path: str) -> None:
             rec["probe_uv"] = sc.project_points_bpy(scene, cam, probe)
         results.append(rec)
         if progress is not None:
-            _write_json(progress, {"done": n + 1, "total": len(job["views"])})
+            _write_json(progress, {"done": n + 1, "total": len(job.views)})
 
     _write_json(Path(result_path), {
         "blender_version": bpy.app.version_string,

@@ -1,8 +1,9 @@
 """Calibrated photo cameras shared by every photogrammetry step (OpenCV convention, metres).
 
-A :class:`Camera` maps a world point X to the camera frame as ``R @ X + t`` and to pixels as
-``K @ X_cam / z`` (docs/conventions.md, "Camera frame"): x right, y down, z forward, pixel
-centres at integer coordinates. "World" is whatever frame the cameras were estimated in: the
+A :class:`Camera` is :class:`straw3d.geometry.camera.PinholeCamera`, the one camera type; this
+module reads and writes them. It maps a world point X to the camera frame as ``R @ X + t`` and to
+pixels as ``K @ X_cam / z`` (docs/conventions.md, "Camera frame"): x right, y down, z forward,
+pixel centres at integer coordinates. "World" is whatever frame the cameras were estimated in: the
 berry frame for ground truth, an arbitrary SfM frame (no scale) before :mod:`photogrammetry.scale`
 and :mod:`photogrammetry.align`.
 
@@ -17,58 +18,26 @@ share one format::
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from straw3d import atomic
 from straw3d.errors import InputError
-from straw3d.geometry.camera import project
+from straw3d.geometry.camera import PinholeCamera
 
 FORMAT_VERSION = 1
 
 
-@dataclass
-class Camera:
-    """One photo's pinhole camera: world -> camera ``X_cam = R @ X + t`` (OpenCV), pixels ``K @ X_cam``."""
-
-    K: np.ndarray
-    R: np.ndarray
-    t: np.ndarray
-    width: int
-    height: int
-    name: str
-
-    def __post_init__(self):
-        self.K = np.asarray(self.K, dtype=float).reshape(3, 3)
-        self.R = np.asarray(self.R, dtype=float).reshape(3, 3)
-        self.t = np.asarray(self.t, dtype=float).reshape(3)
-        self.width = int(self.width)
-        self.height = int(self.height)
-
-    @property
-    def centre(self) -> np.ndarray:
-        """Camera centre in world coordinates, ``-R^T t``."""
-        return -self.R.T @ self.t
-
-    @property
-    def P(self) -> np.ndarray:
-        """3x4 projection matrix ``K [R | t]``."""
-        return self.K @ np.hstack([self.R, self.t[:, None]])
-
-    def project(self, X) -> tuple[np.ndarray, np.ndarray]:
-        """Pixels (N, 2) and depths (N,) of world points X (N, 3)."""
-        return project(self.K, self.R, self.t, X)
-
-    def to_dict(self) -> dict:
-        return {"name": self.name, "width": self.width, "height": self.height,
-                "K": self.K.tolist(), "R": self.R.tolist(), "t": self.t.tolist()}
+# The photogrammetry cameras are the one camera type; ``Camera`` is its name here.
+Camera = PinholeCamera
 
 
 def _camera_from_dict(d, path: Path, i: int) -> Camera:
     try:
-        cam = Camera(K=d["K"], R=d["R"], t=d["t"], width=d["width"], height=d["height"], name=str(d["name"]))
+        if not isinstance(d, dict) or "name" not in d:
+            raise ValueError("no name")
+        cam = Camera.from_dict(d)
     except (KeyError, TypeError, ValueError) as e:
         raise InputError(path, f"camera {i} is malformed ({e!r}); expected name, width, height, K 3x3, "
                          f"R 3x3, t 3", field=f"cameras[{i}]") from None

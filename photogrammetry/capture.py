@@ -44,6 +44,7 @@ from photogrammetry.photos import write_jpeg_with_exif
 from straw3d import atomic
 from straw3d.berries.asset import obj_side_files
 from straw3d.berries.render_mesh import load_render_mesh
+from straw3d.blender_jobs import CaptureJob, CaptureView
 from straw3d.errors import InputError
 from straw3d.processes import run_blender_script
 
@@ -261,25 +262,20 @@ def capture(mesh_path, out_dir, plan: rigmod.TurntablePlan | None = None, backgr
             np.save(arrays[key], getattr(mesh, key))
         arrays["texture"] = str(work / "texture.png")
         cv2.imwrite(arrays["texture"], cv2.cvtColor(mesh.texture, cv2.COLOR_RGB2BGR))
-        views = []
-        for c in cams:
-            # In a scene the photographer walks round the table: the sun stays where it is.
-            sun_cam = first if in_scene else c
-            views.append({"name": c.name, "K": c.K.tolist(), "R": c.R.tolist(), "t": c.t.tolist(),
-                          "width": c.width, "height": c.height,
-                          "sun_direction": rigmod.sun_direction(sun_cam).tolist()})
-        job = {"mesh": arrays, "picks": picks, "views": views, "out_dir": str(work / "renders"),
-               "samples": int(samples), "sensor_width_mm": plan.sensor_width_mm, "sun": SUN, "sky": SKY,
-               "device": device}
+        # In a scene the photographer walks round the table: the sun stays where it is.
+        views = [CaptureView(camera=c, sun_direction=rigmod.sun_direction(first if in_scene else c).tolist())
+                 for c in cams]
         scene_spec = plan_scene(background, picks, plan.seed) if in_scene else None
-        if scene_spec:
-            job["scene"] = scene_spec
+        props = []
         if board_plan is not None:
             tex = work / "board.png"
             cv2.imwrite(str(tex), board_texture(board))
-            job["props"] = [{"name": "board", "vertices": board_plan["paper"], "faces": [[0, 2, 1], [0, 3, 2]],
-                             "uv": board_plan["texture_uv"], "texture": str(tex), "roughness": 0.8}]
-        result = run_blender_script("blender_scripts.capture", job, timeout_s=timeout_s, threads=threads,
+            props = [{"name": "board", "vertices": board_plan["paper"], "faces": [[0, 2, 1], [0, 3, 2]],
+                      "uv": board_plan["texture_uv"], "texture": str(tex), "roughness": 0.8}]
+        job = CaptureJob(mesh=arrays, picks=picks, views=views, out_dir=str(work / "renders"), samples=int(samples),
+                         sensor_width_mm=plan.sensor_width_mm, sun=SUN, sky=SKY, device=device, scene=scene_spec,
+                         props=props)
+        result = run_blender_script("blender_scripts.capture", job.to_dict(), timeout_s=timeout_s, threads=threads,
                                     log_path=work / "blender.log")
         t_render = time.perf_counter() - t0
         for c, png in zip(cams, result["files"]):

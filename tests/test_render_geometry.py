@@ -80,15 +80,15 @@ def test_plan_grid_angles_and_cameras(tmp_path):
     assert np.allclose(gaps, 360 / 7) and np.all((phis >= -180) & (phis < 180))
     target = (asset.top + asset.tip) / 2
     for x in views:
-        assert np.allclose(x.R_obj2cam, rotation_from_angles(x.phi_deg, x.theta_deg, x.yaw_deg))
-        assert np.allclose(x.R_obj2cam @ target + x.t_obj2cam, [0, 0, 0.30])
-        assert np.allclose(x.direction_cam, x.R_obj2cam @ [0, -1, 0])
+        assert np.allclose(x.camera.R, rotation_from_angles(x.phi_deg, x.theta_deg, x.yaw_deg))
+        assert np.allclose(x.camera.R @ target + x.camera.t, [0, 0, 0.30])
+        assert np.allclose(x.direction_cam, x.camera.R @ [0, -1, 0])
         # The square crop holds the whole projected mesh, with the margin, at 256 px.
-        uv, _ = project(x.K, x.R_obj2cam, x.t_obj2cam, v)
+        uv, _ = project(x.camera.K, x.camera.R, x.camera.t, v)
         lo, hi = uv.min(axis=0), uv.max(axis=0)
         assert lo.min() > -0.5 and hi.max() < 255.5
         assert max(hi - lo) == pytest.approx(256 / (1 + 2 * cfg.crop_margin), rel=1e-6)
-        assert x.K[0, 0] == x.K[1, 1]
+        assert x.camera.K[0, 0] == x.camera.K[1, 1]
 
 
 def test_phi_from_exact_keypoints_equals_planned_phi(tmp_path):
@@ -96,9 +96,9 @@ def test_phi_from_exact_keypoints_equals_planned_phi(tmp_path):
     for x in plan_views(asset, RenderConfig(), seed=11, vertices=v):
         if x.theta_deg > 89.9:  # tip at the camera: phi undefined
             continue
-        uv, _ = project(x.K, x.R_obj2cam, x.t_obj2cam, np.stack([asset.top, asset.tip]))
+        uv, _ = project(x.camera.K, x.camera.R, x.camera.t, np.stack([asset.top, asset.tip]))
         assert abs(wrap_deg(phi_from_keypoints(uv[0], uv[1]) - x.phi_deg)) < 1e-6
-        phi, theta, yaw = angles_from_rotation(x.R_obj2cam)
+        phi, theta, yaw = angles_from_rotation(x.camera.R)
         assert np.allclose([phi, theta, yaw], [x.phi_deg, x.theta_deg, x.yaw_deg], atol=1e-6)
 
 
@@ -108,7 +108,7 @@ def test_plan_is_deterministic_per_seed_and_differs_between_seeds(tmp_path):
     a = plan_views(asset, cfg, seed=5, vertices=v)
     b = plan_views(asset, cfg, seed=5, vertices=v)
     c = plan_views(asset, cfg, seed=6, vertices=v)
-    key = lambda vs: [(x.seed, x.phi_deg, x.yaw_deg, x.K.tobytes(), x.lighting["sun_strength"]) for x in vs]  # noqa: E731
+    key = lambda vs: [(x.seed, x.phi_deg, x.yaw_deg, x.camera.K.tobytes(), x.lighting["sun_strength"]) for x in vs]  # noqa: E731
     assert key(a) == key(b)
     assert a[0].phi_deg != c[0].phi_deg and all(x.yaw_deg != y.yaw_deg for x, y in zip(a, c))
     assert len({x.seed for x in a}) == 84  # every view its own recorded seed
@@ -123,7 +123,7 @@ def test_lighting_in_configured_ranges_and_consistent_frames(tmp_path):
         assert L.sun_elevation_deg[0] <= li["sun_elevation_deg"] <= L.sun_elevation_deg[1]
         assert L.sun_temperature_k[0] <= li["sun_temperature_k"] <= L.sun_temperature_k[1]
         assert L.sky_strength[0] <= li["sky_strength"] <= L.sky_strength[1]
-        assert np.allclose(x.R_obj2cam @ li["sun_direction_obj"], li["sun_direction_cam"])
+        assert np.allclose(x.camera.R @ li["sun_direction_obj"], li["sun_direction_cam"])
         assert li["sun_direction_cam"][1] < 0  # from above (image-up is -y)
 
 
@@ -158,14 +158,14 @@ def test_keypoint_visibility_near_side_visible_far_side_hidden(tmp_path):
 def test_depth_map_matches_ray_cast(tmp_path):
     asset, v, f = ellipsoid_asset(tmp_path)
     x = plan_views(asset, RenderConfig(), seed=1, vertices=v)[30]
-    depth = depth_map(x.K, x.R_obj2cam, x.t_obj2cam, v, f, 256)
+    depth = depth_map(x.camera.K, x.camera.R, x.camera.t, v, f, 256)
     assert (depth > 0).mean() > 0.2
-    centre = -x.R_obj2cam.T @ x.t_obj2cam
-    Kinv = np.linalg.inv(x.K)
+    centre = -x.camera.R.T @ x.camera.t
+    Kinv = np.linalg.inv(x.camera.K)
     rng = np.random.default_rng(0)
     ys, xs = np.nonzero(depth > 0)
     for i in rng.choice(len(xs), 20, replace=False):
         ray_cam = Kinv @ [xs[i], ys[i], 1.0]
-        ray = x.R_obj2cam.T @ (ray_cam / np.linalg.norm(ray_cam))
+        ray = x.camera.R.T @ (ray_cam / np.linalg.norm(ray_cam))
         dist = first_hits(centre, ray[None], v, f)[0]
         assert depth[ys[i], xs[i]] == pytest.approx(dist * (ray_cam / np.linalg.norm(ray_cam))[2], abs=1e-6)

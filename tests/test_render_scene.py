@@ -110,7 +110,7 @@ def test_scene_draws_are_seeded_and_reach_the_target_without_moving_the_crop(tmp
     views = plan_views(asset, cfg, 11, vertices=v)
     plain = plan_views(asset, RenderConfig.from_dict({"theta": {"num": 3}, "n_phi": 3}), 11, vertices=v)
     for a, b in zip(views, plain):  # the crop and camera come from the berry alone
-        assert np.array_equal(a.K, b.K) and np.array_equal(a.t_obj2cam, b.t_obj2cam) and a.to_job() == b.to_job()
+        assert a.camera.to_dict() == b.camera.to_dict() and a.lighting == b.lighting
     mesh = type("M", (), {"vertices": v, "faces": f})
     p1, p2 = sc.plan_scene(asset, mesh, views, cfg, 11), sc.plan_scene(asset, mesh, views, cfg, 11)
     for a, b in zip(p1.views, p2.views):
@@ -119,10 +119,10 @@ def test_scene_draws_are_seeded_and_reach_the_target_without_moving_the_crop(tmp
     lo, hi = cfg.scene.occluded_fraction
     assert all(lo <= s.planned_fraction <= hi and s.within_target for s in p1.views)
     for view, s in zip(views, p1.views):  # every leaf wholly in front of the berry, never inside it
-        z_near = (v @ view.R_obj2cam.T + view.t_obj2cam)[:, 2].min()
+        z_near = (v @ view.camera.R.T + view.camera.t)[:, 2].min()
         for occ, draw in zip(s.occluders[1:], s.draws[1:]):
             leaf_v, _ = sc.placed(p1.meshes[occ.mesh], occ)
-            z = (leaf_v @ view.R_obj2cam.T + view.t_obj2cam)[:, 2]
+            z = (leaf_v @ view.camera.R.T + view.camera.t)[:, 2]
             assert z.max() <= z_near - draw["gap_m"] + 1e-9
     assert {o.kind for s in p1.views for o in s.occluders} == {"leaf", "peduncle"}
     # A target no draw can reach: the closest draw is kept and the sample says so.

@@ -42,7 +42,10 @@ def _rounded(x):
 
 
 def _plan_hash(views) -> str:
-    doc = [_rounded({**v.to_job(), "seed": v.seed, "crop": list(v.crop_full_px)}) for v in views]
+    # The keys of the render job's views before PinholeCamera (the pinned hash predates it).
+    doc = [_rounded({"view_index": v.view_index, "K": v.camera.K.tolist(), "R_obj2cam": v.camera.R.tolist(),
+                     "t_obj2cam": v.camera.t.tolist(), "image_size": v.camera.width, "lighting": v.lighting,
+                     "seed": v.seed, "crop": list(v.crop_full_px)}) for v in views]
     return hashlib.sha256(json.dumps(doc).encode()).hexdigest()
 
 

@@ -115,7 +115,7 @@ def test_opencv_to_blender_round_trip_against_bpy_projection(rendered_plain):
     r = rendered_plain
     pts = r.info["probe_points"]
     for rec, v in zip(r.info["views"], r.views):
-        ours, _ = project(v.K, v.R_obj2cam, v.t_obj2cam, pts)
+        ours, _ = project(v.camera.K, v.camera.R, v.camera.t, pts)
         assert np.abs(np.array(rec["probe_uv"]) - ours).max() <= 0.05
 
 
@@ -151,7 +151,7 @@ def test_depth_member_matches_mask_and_keypoint_depth(rendered_calyx, rendered_p
         assert np.all(s.depth[inner] > 0)
         u, vv, vis = s.meta["keypoints"]["tip"]
         if vis:  # the visible tip's pixel shows the surface at (about) the tip's depth
-            z_tip = (v.R_obj2cam @ r.asset.tip + v.t_obj2cam)[2]
+            z_tip = (v.camera.R @ r.asset.tip + v.camera.t)[2]
             assert s.depth[int(round(vv)), int(round(u))] == pytest.approx(z_tip, abs=0.003)
     assert all(s.depth is None for s in rendered_plain.samples)  # write_depth off: no member
 

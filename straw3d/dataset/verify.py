@@ -23,7 +23,7 @@ from straw3d.dataset.sample import (
 )
 from straw3d.dataset.shards import SHARD_SUFFIX, iter_records, sha256_file
 from straw3d.errors import Straw3DError
-from straw3d.geometry.camera import project
+from straw3d.geometry.camera import PinholeCamera
 from straw3d.geometry.rotations import (
     direction_from_angles, direction_from_rotation, phi_error_deg, phi_from_keypoints, rotation_from_angles,
 )
@@ -217,10 +217,12 @@ def check_sample(sample: Sample, keypoints_3d: dict | None = None) -> list[str]:
         if angles is not None and np.abs(d - direction_from_angles(angles[0], angles[1])).max() > MATRIX_TOL:
             out.append(f"direction_cam {d.tolist()} != direction_from_angles(phi, theta)")
 
+    # The sample's camera, once K, R and t passed their checks (its image: the rgb's size).
+    camera = PinholeCamera(K, R, t, w, h) if K is not None and R is not None and t is not None else None
     uv = _check_keypoint_fields(m, w, h, out)
-    if keypoints_3d is not None and K is not None and R is not None and t is not None:
+    if keypoints_3d is not None and camera is not None:
         for name, p in uv.items():
-            proj = project(K, R, t, keypoints_3d[name])[0][0]
+            proj = camera.project(keypoints_3d[name])[0][0]
             err = float(np.linalg.norm(proj - p))
             if err > KEYPOINT_TOL_PX:
                 out.append(f"keypoints.{name} is {err:.2f} px from the berry's 3D {name} projected with K, R, t")
@@ -231,7 +233,7 @@ def check_sample(sample: Sample, keypoints_3d: dict | None = None) -> list[str]:
             out.append(f"phi from the key points differs from angles_deg.phi by {err:.2f} deg")
 
     if scene:
-        out += check_occlusion_labels(sample, K, R, t)
+        out += check_occlusion_labels(sample, camera)
     elif "picking_point" in (m["keypoints"] if isinstance(m["keypoints"], dict) else {}):
         out.append("keypoints.picking_point is only for samples rendered with a peduncle (render.scene)")
 
@@ -265,13 +267,13 @@ def _near_mask(mask: np.ndarray, u: float, v: float, tol_px: float) -> bool:
     return bool(np.any(sel & (np.hypot(dx, dy) <= tol_px)))
 
 
-def check_occlusion_labels(sample: Sample, K=None, R=None, t=None) -> list[str]:
+def check_occlusion_labels(sample: Sample, camera: PinholeCamera | None = None) -> list[str]:
     """The labels of a sample rendered with occluders (docs/dataset_format.md, "Occlusion labels"):
     amodal ⊇ visible mask; occluded_fraction = 1 - |visible| / |amodal| within one pixel's share;
     statuses and occluders well-formed and consistent with the visible flags; a key point called
     visible lies on the visible mask or within KEYPOINT_MASK_TOL_PX of it (the top is exempt when
     the calyx is masked: it sits in the held-out calyx); the picking point projects from the
-    stored 3D point."""
+    stored 3D point with ``camera`` (the sample's, when its K, R, t are valid)."""
     m, out = sample.meta, []
     missing = [f for f in SCENE_FIELDS if f not in m]
     if missing:
@@ -336,8 +338,8 @@ def check_occlusion_labels(sample: Sample, K=None, R=None, t=None) -> list[str]:
         kp = kps["picking_point"]
         if not (isinstance(p3, list) and len(p3) == 3):
             out.append("keypoints.picking_point without scene.peduncle.picking_point_obj (its 3D point)")
-        elif K is not None and R is not None and t is not None and isinstance(kp, list) and len(kp) == 3:
-            err = float(np.linalg.norm(project(K, R, t, np.asarray(p3, float))[0][0] - np.asarray(kp[:2], float)))
+        elif camera is not None and isinstance(kp, list) and len(kp) == 3:
+            err = float(np.linalg.norm(camera.project(np.asarray(p3, float))[0][0] - np.asarray(kp[:2], float)))
             if err > KEYPOINT_TOL_PX:
                 out.append(f"keypoints.picking_point is {err:.2f} px from scene.peduncle.picking_point_obj projected")
     return out

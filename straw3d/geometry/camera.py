@@ -4,6 +4,9 @@ Conventions (docs/conventions.md, "Camera"): camera frame x right, y down, z for
 centres at integer coordinates, (0, 0) is the centre of the top-left pixel, so the image spans
 [-0.5, W - 0.5] x [-0.5, H - 0.5]. A point X in the berry frame maps to the camera frame as
 X_cam = R_obj2cam @ X + t_obj2cam (metres) and to pixels as K @ X_cam / z.
+
+:class:`PinholeCamera` is the one camera type: the photogrammetry cameras, a render view's camera,
+the camera a sample is verified with and the one a Blender worker is given are all this class.
 """
 
 from __future__ import annotations
@@ -56,6 +59,80 @@ def project(K: np.ndarray, R: np.ndarray, t: np.ndarray, X) -> tuple[np.ndarray,
     z = Xc[:, 2]
     uvw = Xc @ np.asarray(K, dtype=float).T
     return uvw[:, :2] / uvw[:, 2:3], z
+
+
+@dataclass(frozen=True, eq=False)
+class PinholeCamera:
+    """A pinhole camera (OpenCV): world -> camera ``X_cam = R @ X + t``, pixels ``K @ X_cam / z``,
+    a ``width`` x ``height`` image. "World" is the berry frame for renders and ground truth, an
+    SfM frame before photogrammetry scales and aligns it. ``name``: the photo's file name, if any.
+
+    Frozen (no field is reassigned; a moved camera is a new one). Equality is identity: compare
+    ``to_dict()`` for values.
+    """
+
+    K: np.ndarray
+    R: np.ndarray
+    t: np.ndarray
+    width: int
+    height: int
+    name: str | None = None
+
+    def __post_init__(self):
+        set_ = object.__setattr__  # frozen: normalise once, here
+        set_(self, "K", np.asarray(self.K, dtype=float).reshape(3, 3))
+        set_(self, "R", np.asarray(self.R, dtype=float).reshape(3, 3))
+        set_(self, "t", np.asarray(self.t, dtype=float).reshape(3))
+        set_(self, "width", int(self.width))
+        set_(self, "height", int(self.height))
+        if self.name is not None:
+            set_(self, "name", str(self.name))
+
+    @property
+    def centre(self) -> np.ndarray:
+        """The camera centre in world coordinates, ``-R^T t``."""
+        return -self.R.T @ self.t
+
+    @property
+    def P(self) -> np.ndarray:
+        """3x4 projection matrix ``K [R | t]``."""
+        return self.K @ np.hstack([self.R, self.t[:, None]])
+
+    def project(self, X) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels (N, 2) and depths (N,) of world points X (N, 3): :func:`project`."""
+        return project(self.K, self.R, self.t, X)
+
+    def crop(self, left: float, top: float, size: float, out_px: int) -> PinholeCamera:
+        """The same pose seeing a square crop re-sampled to ``out_px`` pixels (:func:`crop_intrinsics`)."""
+        return PinholeCamera(crop_intrinsics(self.K, left, top, size, out_px), self.R, self.t, out_px, out_px,
+                             self.name)
+
+    def to_dict(self) -> dict:
+        """JSON-ready: ``name, width, height, K, R, t`` (the cameras.json entry of photogrammetry.cameras)."""
+        return {"name": self.name, "width": self.width, "height": self.height,
+                "K": self.K.tolist(), "R": self.R.tolist(), "t": self.t.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> PinholeCamera:
+        """Inverse of :meth:`to_dict`; ``name`` may be absent. Raises ValueError naming a missing or
+        unknown key (a misspelt key is an error, not a default)."""
+        if not isinstance(d, dict):
+            raise ValueError(f"a camera is an object with K, R, t, width, height, got {type(d).__name__}")
+        missing = [k for k in ("K", "R", "t", "width", "height") if k not in d]
+        unknown = sorted(set(d) - {"K", "R", "t", "width", "height", "name"})
+        if missing or unknown:
+            raise ValueError(f"camera: missing keys {missing}, unknown keys {unknown}")
+        return cls(K=d["K"], R=d["R"], t=d["t"], width=d["width"], height=d["height"], name=d.get("name"))
+
+    def to_blender(self, sensor_width_mm: float = 36.0) -> BlenderCamera:
+        """Blender's camera of this one: :func:`opencv_to_blender`, the one conversion."""
+        return opencv_to_blender(self.K, self.R, self.t, self.width, self.height, sensor_width_mm=sensor_width_mm)
+
+    @classmethod
+    def from_blender(cls, bc: BlenderCamera, name: str | None = None) -> PinholeCamera:
+        """Inverse of :meth:`to_blender` (:func:`blender_to_opencv`)."""
+        K, R, t = blender_to_opencv(bc)
+        return cls(K, R, t, bc.width, bc.height, name)
 
 
 def crop_intrinsics(K_full: np.ndarray, left: float, top: float, size: float, out_px: int) -> np.ndarray:

@@ -19,8 +19,10 @@ from straw3d.berries.asset import BerryAsset, compute_content_hash
 # Settings that change how fast a render runs but not a byte of what it writes.
 RENDER_KEYS_WITHOUT_EFFECT = ("threads", "worker_timeout_s")
 
-# The code that decides what a berry's samples contain. A change here re-renders every berry.
-_CODE_DIRS = ("straw3d/render", "straw3d/geometry", "straw3d/dataset", "straw3d/berries", "blender_scripts")
+# The code (folders, and single files) that decides what a berry's samples contain. A change here
+# re-renders every berry.
+_CODE_DIRS = ("straw3d/render", "straw3d/geometry", "straw3d/dataset", "straw3d/berries", "blender_scripts",
+              "straw3d/blender_jobs.py")
 _PHOTO_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff")
 
 
@@ -38,7 +40,7 @@ def code_version() -> str:
     root = straw3d.REPO_ROOT
     h = hashlib.sha256()
     for d in _CODE_DIRS:
-        for p in sorted((root / d).rglob("*.py")):
+        for p in [root / d] if d.endswith(".py") else sorted((root / d).rglob("*.py")):
             h.update(p.relative_to(root).as_posix().encode() + b"\x00")
             h.update(hashlib.sha256(p.read_bytes()).digest())
     try:

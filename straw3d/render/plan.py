@@ -16,6 +16,7 @@ from straw3d import seeds
 from straw3d.berries.asset import BerryAsset
 from straw3d.errors import BerryError
 from straw3d.geometry import camera as cam
+from straw3d.geometry.camera import PinholeCamera
 from straw3d.geometry.rotations import direction_from_rotation, rotation_from_angles, wrap_deg
 from straw3d.render.config import RenderConfig
 from straw3d.render.lighting import draw_lighting
@@ -23,17 +24,15 @@ from straw3d.render.lighting import draw_lighting
 
 @dataclass
 class ViewSpec:
-    """One view to render. K is the exact intrinsics of the ``image_size`` crop (OpenCV)."""
+    """One view to render. ``camera``: berry frame -> camera, its K the exact intrinsics of the
+    square ``image_size`` crop (OpenCV, docs/conventions.md)."""
 
     view_index: int
     seed: int
     phi_deg: float
     theta_deg: float
     yaw_deg: float
-    R_obj2cam: np.ndarray
-    t_obj2cam: np.ndarray
-    K: np.ndarray
-    image_size: int
+    camera: PinholeCamera
     crop_full_px: tuple[float, float, float]  # (left, top, size) of the crop in the rig's full image
     lighting: dict
     background: list[int] | None = None  # the view's background colour (None: config.background)
@@ -44,18 +43,7 @@ class ViewSpec:
 
     @property
     def direction_cam(self) -> np.ndarray:
-        return direction_from_rotation(self.R_obj2cam)
-
-    def to_job(self) -> dict:
-        """The JSON the Blender worker reads for this view."""
-        return {
-            "view_index": self.view_index,
-            "K": self.K.tolist(),
-            "R_obj2cam": self.R_obj2cam.tolist(),
-            "t_obj2cam": self.t_obj2cam.tolist(),
-            "image_size": self.image_size,
-            "lighting": self.lighting,
-        }
+        return direction_from_rotation(self.camera.R)
 
 
 def phi_grid(n_phi: int, offset_deg: float) -> np.ndarray:
@@ -86,8 +74,8 @@ def plan_views(asset: BerryAsset, config: RenderConfig, seed: int, vertices=None
     The camera looks at the midpoint of the top-tip segment from ``camera.distance_m`` (so phi of
     the projected key points equals phi), and the crop is the square around the projected mesh
     (``crop_margin`` free on each side), taken from the rig's full image and rendered directly at
-    ``image_size``: K = crop_intrinsics(K_full, ...). ``vertices`` (berry frame) default to the
-    asset's mesh.
+    ``image_size``: the rig's camera cropped (:meth:`PinholeCamera.crop`). ``vertices`` (berry
+    frame) default to the asset's mesh.
     """
     if vertices is None:
         from straw3d.berries.render_mesh import load_render_mesh
@@ -108,15 +96,15 @@ def plan_views(asset: BerryAsset, config: RenderConfig, seed: int, vertices=None
             yaw = float(wrap_deg(rng.uniform(-180.0, 180.0)))
             R = rotation_from_angles(float(phi), float(theta), yaw)
             t = cam.look_at_translation(R, target, rig.distance_m)
-            uv, z = cam.project(K_full, R, t, vertices)
+            full = PinholeCamera(K_full, R, t, rig.width_px, rig.height_px)
+            uv, z = full.project(vertices)
             if np.any(z <= 0):
                 raise BerryError(asset.id, f"the mesh reaches behind the camera at {rig.distance_m} m: "
                                            "is it in metres? Otherwise increase render.camera.distance_m")
             left, top, size = cam.square_crop_box(uv, margin=config.crop_margin)
-            K = cam.crop_intrinsics(K_full, left, top, size, config.image_size)
             views.append(ViewSpec(
                 view_index=index, seed=vseed, phi_deg=float(phi), theta_deg=float(theta), yaw_deg=yaw,
-                R_obj2cam=R, t_obj2cam=t, K=K, image_size=int(config.image_size),
+                camera=full.crop(left, top, size, int(config.image_size)),
                 crop_full_px=(left, top, size), lighting=draw_lighting(config.lighting, rng, R),
                 background=view_background(config, vseed),
             ))

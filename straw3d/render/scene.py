@@ -245,7 +245,7 @@ def draw_view_scene(view, berry_vertices, berry_faces, config: RenderConfig, nei
     ``scene.occluded_fraction`` (at most ``scene.max_tries`` draws; else the closest draw).
     Returns the scene and the new meshes it uses (its leaves)."""
     S = config.scene
-    R, t, K, size = view.R_obj2cam, view.t_obj2cam, view.K, view.image_size
+    R, t, K, size = view.camera.R, view.camera.t, view.camera.K, view.camera.width
     if berry_depth is None:
         berry_depth = depth_map(K, R, t, berry_vertices, berry_faces, size)
     fruit = berry_depth > 0
@@ -434,8 +434,6 @@ def annotate_scene(sample, asset, rmesh, view, view_scene: ViewScene, plan: Scen
     """Add the occlusion labels to a scene view's sample (docs/dataset_format.md, "Occlusion labels"):
     ``keypoint_status``, ``occluded_by``, ``occluded_fraction`` (from the stored masks), the
     ``picking_point`` key point when there is a peduncle, and ``scene`` (what was drawn)."""
-    from straw3d.geometry.camera import project
-
     meta = sample.meta
     names = ["top", "tip"] + (["picking_point"] if plan.peduncle is not None else [])
     pts = [asset.keypoints_3d["top"], asset.keypoints_3d["tip"]]
@@ -446,10 +444,10 @@ def annotate_scene(sample, asset, rmesh, view, view_scene: ViewScene, plan: Scen
         j = next(i for i, o in enumerate(view_scene.occluders) if o.kind == "peduncle")
         exclude = {2: {j: plan.peduncle.picking_faces}}
     tol = config.visibility_tolerance * length_m
-    status = keypoint_status(np.stack(pts), view.R_obj2cam, view.t_obj2cam, rmesh.vertices, rmesh.faces, tol, geo,
+    status = keypoint_status(np.stack(pts), view.camera.R, view.camera.t, rmesh.vertices, rmesh.faces, tol, geo,
                              exclude)
-    uv, _ = project(view.K, view.R_obj2cam, view.t_obj2cam, np.stack(pts))
-    size = view.image_size
+    uv, _ = view.camera.project(np.stack(pts))
+    size = view.camera.width
     kps = {}
     for i, name in enumerate(names):
         inside = bool((uv[i] >= -0.5).all() and (uv[i] <= size - 0.5).all())

@@ -21,9 +21,9 @@ import numpy as np
 from straw3d.berries.asset import BerryAsset, load_berry
 from straw3d.berries.keypoints import KEYPOINT_NAMES
 from straw3d.berries.render_mesh import RenderMesh, load_render_mesh
+from straw3d.blender_jobs import RenderJob, RenderView
 from straw3d.dataset.sample import FORMAT_VERSION, Sample, sample_key
 from straw3d.errors import BerryError
-from straw3d.geometry.camera import project
 from straw3d.processes import BLENDER_DEVICES, BlenderWorkerError, run_blender_script
 from straw3d.render.config import RenderConfig
 from straw3d.render.plan import ViewSpec, plan_views
@@ -150,31 +150,30 @@ def render_views(rmesh: RenderMesh, views: list[ViewSpec], config: RenderConfig,
             if surface.get("subsurface"):
                 material["subsurface"] = surface["subsurface"]
         progress_path = tmp / "progress.json"
-        job = {
-            "mesh_npz": str(tmp / "mesh.npz"),
-            "texture": str(texture),
-            "out_dir": str(tmp / "out"),
-            "progress_path": str(progress_path),
-            "device": device,
-            "threads": int(config.threads),
-            "sensor_width_mm": float(config.camera.sensor_width_mm),
-            "cycles": {
+        occluders = [[o.to_job() for o in vs.occluders] for vs in scene.views] if scene is not None else None
+        job = RenderJob(
+            mesh_npz=str(tmp / "mesh.npz"),
+            texture=str(texture),
+            out_dir=str(tmp / "out"),
+            progress_path=str(progress_path),
+            device=device,
+            threads=int(config.threads),
+            sensor_width_mm=float(config.camera.sensor_width_mm),
+            cycles={
                 "samples": config.samples, "adaptive": config.adaptive,
                 "adaptive_threshold": config.adaptive_threshold, "denoise": config.denoise,
                 "denoiser": config.denoiser, "denoise_prefilter": config.denoise_prefilter,
                 "denoise_quality": config.denoise_quality, "max_bounces": config.max_bounces,
                 "diffuse_bounces": config.diffuse_bounces, "glossy_bounces": config.glossy_bounces,
             },
-            "cycles_overrides": dict(cycles_overrides or {}),
-            "material": material,
-            "holdout_faces": [int(i) for i in (holdout_faces if holdout_faces is not None else [])],
-            "probe_points": [list(map(float, p)) for p in probe_points] if probe_points is not None else [],
-            "views": [dict(v.to_job(), seed=v.seed) for v in views],
-        }
-        if scene is not None:
-            job["scene"] = _scene_job(scene, tmp, config)
-            for jv, vs in zip(job["views"], scene.views):
-                jv["occluders"] = [o.to_job() for o in vs.occluders]
+            cycles_overrides=dict(cycles_overrides or {}),
+            material=material,
+            holdout_faces=[int(i) for i in (holdout_faces if holdout_faces is not None else [])],
+            probe_points=[list(map(float, p)) for p in probe_points] if probe_points is not None else [],
+            views=[RenderView(view_index=v.view_index, seed=v.seed, camera=v.camera, lighting=v.lighting,
+                              occluders=occluders[i] if occluders else []) for i, v in enumerate(views)],
+            scene=_scene_job(scene, tmp, config) if scene is not None else None,
+        )
         poll = None
         if progress is not None:
             last = [-1]
@@ -189,7 +188,7 @@ def render_views(rmesh: RenderMesh, views: list[ViewSpec], config: RenderConfig,
                     progress(done, len(views))
 
         try:
-            report = run_blender_script(WORKER_MODULE, job, timeout_s=config.worker_timeout_s,
+            report = run_blender_script(WORKER_MODULE, job.to_dict(), timeout_s=config.worker_timeout_s,
                                         threads=config.threads or None, log_path=log_path, poll=poll)
         except BlenderWorkerError as e:
             # Lead with the worker's own exception line (e.g. "RuntimeError: ... no GPU"), then the log.
@@ -258,7 +257,8 @@ def annotate(asset: BerryAsset, rmesh: RenderMesh, view: ViewSpec, rgba: np.ndar
     ``masks`` (a scene view): the worker's ``amodal`` and ``visible`` masks; the sample's mask is
     then the visible one and ``amodal`` is kept (the occlusion labels are added by
     :func:`straw3d.render.scene.annotate_scene`)."""
-    size = view.image_size
+    c = view.camera
+    size = c.width
     if rgba.shape[:2] != (size, size):
         raise BerryError(asset.id, f"view {view.view_index}: rendered {rgba.shape[1]}x{rgba.shape[0]}, "
                                    f"expected {size}x{size}")
@@ -269,10 +269,10 @@ def annotate(asset: BerryAsset, rmesh: RenderMesh, view: ViewSpec, rgba: np.ndar
         # rgb keeps the occluders (everything the film covers); the mask is the berry's visible part.
         mask, amodal = masks["visible"], masks["amodal"]
     kp3 = np.stack([asset.keypoints_3d[k] for k in KEYPOINT_NAMES])
-    uv, _ = project(view.K, view.R_obj2cam, view.t_obj2cam, kp3)
+    uv, _ = c.project(kp3)
     if length_m is None:
         length_m = float(np.linalg.norm(asset.tip - asset.top))
-    vis = keypoint_visibility(kp3, view.R_obj2cam, view.t_obj2cam, rmesh.vertices, rmesh.faces,
+    vis = keypoint_visibility(kp3, c.R, c.t, rmesh.vertices, rmesh.faces,
                               tolerance_m=config.visibility_tolerance * length_m)
     inside = (uv >= -0.5).all(axis=1) & (uv <= size - 0.5).all(axis=1)
     meta = {
@@ -280,9 +280,9 @@ def annotate(asset: BerryAsset, rmesh: RenderMesh, view: ViewSpec, rgba: np.ndar
         "berry_id": asset.id,
         "view_index": int(view.view_index),
         "image_size": [int(size), int(size)],
-        "K": view.K.tolist(),
-        "R_obj2cam": view.R_obj2cam.tolist(),
-        "t_obj2cam": view.t_obj2cam.tolist(),
+        "K": c.K.tolist(),
+        "R_obj2cam": c.R.tolist(),
+        "t_obj2cam": c.t.tolist(),
         "keypoints": {name: [float(uv[i, 0]), float(uv[i, 1]), int(bool(vis[i] and inside[i]))]
                       for i, name in enumerate(KEYPOINT_NAMES)},
         "angles_deg": view.angles_deg,
@@ -296,7 +296,7 @@ def annotate(asset: BerryAsset, rmesh: RenderMesh, view: ViewSpec, rgba: np.ndar
     if config.write_depth:
         from straw3d.render.raster import depth_map
 
-        depth = depth_map(view.K, view.R_obj2cam, view.t_obj2cam, rmesh.vertices, rmesh.faces, size)
+        depth = depth_map(c.K, c.R, c.t, rmesh.vertices, rmesh.faces, size)
         depth[mask == 0] = 0.0
     return Sample(key=sample_key(asset.id, view.view_index), rgb=rgb, mask=mask, meta=meta, depth=depth,
                   amodal=amodal)
