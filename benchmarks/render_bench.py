@@ -103,8 +103,8 @@ def psnr(img, ref, mask) -> float:
 def reference(rmesh, views, base: RenderConfig, cache: Path):
     cfg = dataclasses.replace(base, samples=512, adaptive=False, denoise=False, texture_max_px=0,
                               **BLENDER_DEFAULT_PATHS)
-    key = hashlib.sha256(json.dumps([cfg.to_dict(), [v.camera.to_dict() for v in views],
-                                     [v.lighting for v in views], [v.seed for v in views]], sort_keys=True).encode()).hexdigest()[:16]
+    doc = [cfg.to_dict(), [v.camera.to_dict() for v in views], [v.lighting for v in views], [v.seed for v in views]]
+    key = hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
     path = cache / f"ref-{key}.npz"
     if path.exists():
         return np.load(path)["rgba"], None

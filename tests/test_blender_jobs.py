@@ -46,7 +46,8 @@ def test_capture_job_round_trips_with_the_photo_names():
                      sun={}, sky={}, device="cpu",
                      views=[CaptureView(camera=_camera("photo_000.jpg", (80, 60)), sun_direction=[0.0, 0.0, 1.0])])
     back = CaptureJob.from_dict(json.loads(json.dumps(job.to_dict())))
-    assert back.views[0].camera.name == "photo_000.jpg" and (back.views[0].camera.width, back.views[0].camera.height) == (80, 60)
+    cam = back.views[0].camera
+    assert (cam.name, cam.width, cam.height) == ("photo_000.jpg", 80, 60)
     assert back.props == [] and back.pick_rgb == [0.72, 0.58, 0.40]  # the worker's defaults, written once
     assert back.to_dict() == job.to_dict()
 

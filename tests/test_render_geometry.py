@@ -108,7 +108,8 @@ def test_plan_is_deterministic_per_seed_and_differs_between_seeds(tmp_path):
     a = plan_views(asset, cfg, seed=5, vertices=v)
     b = plan_views(asset, cfg, seed=5, vertices=v)
     c = plan_views(asset, cfg, seed=6, vertices=v)
-    key = lambda vs: [(x.seed, x.phi_deg, x.yaw_deg, x.camera.K.tobytes(), x.lighting["sun_strength"]) for x in vs]  # noqa: E731
+    key = lambda vs: [(x.seed, x.phi_deg, x.yaw_deg, x.camera.K.tobytes(), x.lighting["sun_strength"])  # noqa: E731
+                      for x in vs]
     assert key(a) == key(b)
     assert a[0].phi_deg != c[0].phi_deg and all(x.yaw_deg != y.yaw_deg for x, y in zip(a, c))
     assert len({x.seed for x in a}) == 84  # every view its own recorded seed
