@@ -3,7 +3,8 @@ refused by name.
 
 Mutants rejected (tried once each, reverted): ``_Schema.from_dict`` ignoring unknown keys (the
 misspelt ``seeed`` passes); ``RenderView.camera`` without its decoder (the camera comes back a
-dict, not a PinholeCamera).
+dict, not a PinholeCamera); ``straw3d/blender_jobs.py`` left out of the render code hash
+(``pipeline.fingerprint._CODE_DIRS``).
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import pytest
 
 from straw3d.blender_jobs import CaptureJob, CaptureView, JobError, RenderJob, RenderView
 from straw3d.geometry.camera import PinholeCamera, intrinsics
+from straw3d.pipeline import fingerprint
 
 
 def _camera(name=None, size=(64, 64)) -> PinholeCamera:
@@ -65,3 +67,17 @@ def test_unknown_and_missing_keys_are_refused_by_name():
     d["views"][0]["camera"]["f"] = 80.0
     with pytest.raises(JobError, match=r"RenderJob\.views\[0\]\.camera: .*unknown keys \['f'\]"):
         RenderJob.from_dict(d)
+
+
+def test_what_the_workers_import_is_in_the_render_code_hash():
+    """A change to the job schema (or anything else a worker imports) re-renders every berry."""
+    from test_layers import ROOT, imported_files
+
+    seen, todo = set(), sorted(p.relative_to(ROOT).as_posix() for p in (ROOT / "blender_scripts").glob("*.py"))
+    while todo:
+        rel = todo.pop()
+        if rel not in seen:
+            seen.add(rel)
+            todo += [target for _, _, target in imported_files(ROOT / rel)]
+    covered = [rel for rel in seen if any(rel == d or rel.startswith(d + "/") for d in fingerprint._CODE_DIRS)]
+    assert "straw3d/blender_jobs.py" in seen and sorted(seen) == sorted(covered)
