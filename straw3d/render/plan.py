@@ -94,7 +94,7 @@ def plan_views(asset: BerryAsset, config: RenderConfig, seed: int, vertices=None
 
         vertices = load_render_mesh(asset.mesh_path).vertices
     vertices = np.asarray(vertices, dtype=float)
-    rig = config.camera.rig()
+    rig = config.camera
     K_full = rig.K()
     target = (np.asarray(asset.top, dtype=float) + np.asarray(asset.tip, dtype=float)) / 2.0
     offset = seeds.rng(seed, "render", asset.id, "phi_offset").uniform(0.0, 360.0 / config.n_phi)
