@@ -22,9 +22,10 @@ with one the result would depend on the machine's load.
 
 from __future__ import annotations
 
-import copy
+import dataclasses
+from dataclasses import dataclass
 
-from straw3d.errors import InputError
+from straw3d.config_file import choice, flag, load, overrides, rng, text
 
 KINDS = ("keypoints", "theta", "baseline")
 DEVICES = ("auto", "cpu", "cuda")  # where torch runs: auto is the GPU when torch sees one
@@ -39,6 +40,61 @@ _AUG = dict(aug_mirror=False, aug_rotate_deg=0.0, aug_gain=0.0)
 # weight then only scales the head's own gradient. cpu-small has it on (its key points unchanged).
 _VIS_OFF = dict(visibility_weight=0.0, visibility_detach=True)
 _VIS_ON = dict(visibility_weight=1.0, visibility_detach=True)
+
+OPTIMIZERS = ("adam", "rmsprop")
+
+
+@dataclass
+class KeypointConfig:
+    """The stacked hourglass key point detector's settings (what ``--set`` and ``train:`` may change)."""
+
+    n_stacks: int = rng(1, 32, integer=True)
+    channels: int = rng(1, 4096, integer=True)
+    depth: int = rng(1, 8, integer=True)
+    input_size: int = rng(16, 4096, integer=True)
+    heatmap_size: int = rng(4, 4096, integer=True)
+    sigma: float = rng(0.0, 64.0, lo_open=True)  # heatmap pixels
+    batch_size: int = rng(1, 65536, integer=True)
+    epochs: int = rng(1, 100000, integer=True)
+    optimizer: str = choice(OPTIMIZERS)
+    lr: float = rng(0.0, 10.0, lo_open=True)
+    weight_decay: float = rng(0.0, 1.0)
+    in_memory: bool = flag()
+    workers: int = rng(0, 1024, integer=True)
+    shuffle_buffer: int = rng(0, 10**7, integer=True)
+    max_train_s: float | None = rng(0.0, 1e9, lo_open=True, optional=True)
+    aug_mirror: bool = flag()
+    aug_rotate_deg: float = rng(0.0, 180.0)
+    aug_gain: float = rng(0.0, 1.0)
+    visibility_weight: float = rng(0.0, 1000.0)
+    visibility_detach: bool = flag()
+
+
+@dataclass
+class RegressorConfig:
+    """The VGG16 theta regressor's and the baseline's settings."""
+
+    width: float = rng(0.0, 4.0, lo_open=True)  # of VGG16's channels
+    hidden: int = rng(1, 65536, integer=True)
+    input_size: int = rng(16, 4096, integer=True)
+    batch_size: int = rng(1, 65536, integer=True)
+    epochs: int = rng(1, 100000, integer=True)
+    optimizer: str = choice(OPTIMIZERS)
+    lr: float = rng(0.0, 10.0, lo_open=True)
+    weight_decay: float = rng(0.0, 1.0)
+    keypoint_jitter_px: float = rng(0.0, 1000.0)
+    in_memory: bool = flag()
+    workers: int = rng(0, 1024, integer=True)
+    shuffle_buffer: int = rng(0, 10**7, integer=True)
+    max_train_s: float | None = rng(0.0, 1e9, lo_open=True, optional=True)
+    imagenet_weights: str | None = text(optional=True, what="a state dict file")
+    grid: int = rng(1, 64, integer=True)  # the pooled feature map's side
+    aug_mirror: bool = flag()
+    aug_rotate_deg: float = rng(0.0, 180.0)
+    aug_gain: float = rng(0.0, 1.0)
+
+
+MODEL_CONFIGS = {"keypoints": KeypointConfig, "theta": RegressorConfig, "baseline": RegressorConfig}
 
 _KEYPOINTS = {
     "paper": dict(n_stacks=8, channels=256, depth=4, input_size=256, heatmap_size=64, sigma=2.0,
@@ -64,20 +120,37 @@ _REGRESSOR = {
 # (benchmarks/train_choices.py re-measures it there).
 _BASELINE = {name: dict(cfg, grid=7 if name == "paper" else 2, hidden=256 if name == "paper" else cfg["hidden"])
              for name, cfg in _REGRESSOR.items()}
-PRESETS = {"keypoints": _KEYPOINTS, "theta": _REGRESSOR, "baseline": _BASELINE}
+# The presets, each read and checked as a config is (a preset out of its own ranges fails on import).
+PRESETS = {kind: {name: load(MODEL_CONFIGS[kind], cfg, None, f"preset {name}.{kind}") for name, cfg in table.items()}
+           for kind, table in (("keypoints", _KEYPOINTS), ("theta", _REGRESSOR), ("baseline", _BASELINE))}
+PRESET_NAMES = tuple(PRESETS["keypoints"])
 
 
-def preset_config(kind: str, preset: str = "paper", overrides: dict | None = None) -> dict:
-    """The config dict of ``kind`` under ``preset`` with ``overrides`` applied (keys checked)."""
+@dataclass
+class TrainConfig:
+    """The ``train:`` section of a Straw3D config: a preset and, per model kind, settings that
+    replace the preset's (``train: {preset: cpu-small, keypoints: {epochs: 5}}``), checked as
+    ``straw3d train --set`` checks them."""
+
+    preset: str = choice(PRESET_NAMES, "paper")
+    keypoints: dict = overrides(KeypointConfig)
+    theta: dict = overrides(RegressorConfig)
+    baseline: dict = overrides(RegressorConfig)
+
+
+
+def model_config(kind: str, preset: str = "paper", overrides: dict | None = None, source=None,
+                 prefix: str = "--set"):
+    """The validated KeypointConfig / RegressorConfig of ``kind`` under ``preset`` with ``overrides``."""
     if kind not in PRESETS:
         raise InputError(None, f"unknown model kind {kind!r}; expected one of {KINDS}", field="kind")
     if preset not in PRESETS[kind]:
         raise InputError(None, f"unknown preset {preset!r}; expected one of {sorted(PRESETS[kind])}",
                          field="--preset")
-    cfg = copy.deepcopy(PRESETS[kind][preset])
-    for k, v in (overrides or {}).items():
-        if k not in cfg:
-            raise InputError(None, f"unknown setting {k!r} for {kind}; known: {', '.join(sorted(cfg))}",
-                             field="--set")
-        cfg[k] = v
-    return cfg
+    return load(MODEL_CONFIGS[kind], {**dataclasses.asdict(PRESETS[kind][preset]), **(overrides or {})}, source,
+                prefix)
+
+
+def preset_config(kind: str, preset: str = "paper", overrides: dict | None = None) -> dict:
+    """The config dict of ``kind`` under ``preset`` with ``overrides`` applied (checked as a config is)."""
+    return dataclasses.asdict(model_config(kind, preset, overrides))
