@@ -54,13 +54,16 @@ from photogrammetry.scene_masks import compute_scene_masks, whole_frame_masks
 from photogrammetry.sfm import SfmOptions, SfmResult, run_sfm, undistort
 from photogrammetry.texture_bake import atlas_cell_px, atlas_fits
 from straw3d import atomic
-from straw3d.berries.asset import load_berry, validate_id, write_berry_yaml
+from straw3d.berries.asset import RIPENESS, load_berry, validate_id, write_berry_yaml
 from straw3d.berries.frame import BERRY_SIZE_RANGE_M
+from straw3d.config_file import choice, flag, rng, text, validate
 from straw3d.errors import BerryError, InputError, Straw3DError
 
 log = logging.getLogger(__name__)
 
 INTRINSICS = ("auto", "fixed", "refine")
+CALYX = ("auto", "none")
+DENSE_METHODS = ("auto", "hull", "colmap")  # photogrammetry.dense_surface.METHODS, without its imports
 WORK_FORMAT = 1  # bump when a stage's files change: older kept work folders are then recomputed
 WORK_MARKER = "straw3d-work.json"
 SIZE_HULL_RESOLUTION = 48  # voxels along the longest side of the coarse hull the size check measures
@@ -68,28 +71,35 @@ SIZE_HULL_RESOLUTION = 48  # voxels along the longest side of the coarse hull th
 
 @dataclass
 class AddBerryOptions:
-    background: str = "auto"  # auto | white | black | scene (photogrammetry.masks.ADD_BERRY_BACKGROUNDS)
-    scale: str | None = None  # see photogrammetry.scale.parse_scale
-    seed: int = 0
-    resolution: int = 128  # visual hull voxels along the longest side
-    refine: bool = True  # photo-consistency refinement of the hull
-    dense_method: str = "auto"
-    target_faces: int = 20000
-    texture_size: int = 1024
-    num_threads: int = -1
-    cultivar: str = "unknown"
-    ripeness: str = "unknown"
-    licence: str = ""
-    attribution: str = ""
-    overwrite: bool = False
-    keep_work: str | None = None  # the work folder (masks, SfM model, mesh): kept, and reused by a rerun
-    top: str | None = None  # "x,y,z" (kept mesh's coordinates) or "photo.jpg:u,v" (photogrammetry.keypoint_hints)
-    tip: str | None = None
-    calyx: str = "auto"  # "none": no calyx on this object (then --top is required)
-    max_size_cm: float | None = None  # raise the berry size check's upper bound (12 cm) for other objects
-    focal_px: float | None = None  # starting focal length when the photos have no EXIF
-    intrinsics: str = "auto"  # auto: fixed with EXIF, refined without; fixed; refine
-    board: str | None = None  # a ChArUco board under the fruit (photogrammetry.board.parse_board): poses, scale
+    """add_berry's options (the ``straw3d add-berry`` flags, a build's ``reconstruct:`` mapping),
+    checked by straw3d.config_file.validate before a photo is opened."""
+
+    background: str = choice(ADD_BERRY_BACKGROUNDS, "auto")  # photogrammetry.masks.ADD_BERRY_BACKGROUNDS
+    scale: str | None = text(None, optional=True)  # see photogrammetry.scale.parse_scale
+    seed: int = rng(0, 2**63 - 1, 0, integer=True)
+    resolution: int = rng(8, 4096, 128, integer=True)  # visual hull voxels along the longest side
+    refine: bool = flag(True)  # photo-consistency refinement of the hull
+    dense_method: str = choice(DENSE_METHODS, "auto")
+    target_faces: int = rng(100, 10**7, 20000, integer=True)
+    texture_size: int = rng(64, 32768, 1024, integer=True)
+    num_threads: int = rng(-1, 4096, -1, integer=True)  # -1: all cores
+    cultivar: str = text("unknown")
+    ripeness: str = choice(RIPENESS, "unknown")
+    licence: str = text("")
+    attribution: str = text("")
+    overwrite: bool = flag(False)
+    # the work folder (masks, SfM model, mesh): kept, and reused by a rerun
+    keep_work: str | None = text(None, optional=True, what="a folder path")
+    # "x,y,z" (kept mesh's coordinates) or "photo.jpg:u,v" (photogrammetry.keypoint_hints)
+    top: str | None = text(None, optional=True)
+    tip: str | None = text(None, optional=True)
+    calyx: str = choice(CALYX, "auto")  # "none": no calyx on this object (then --top is required)
+    # raise the berry size check's upper bound (12 cm) for other objects
+    max_size_cm: float | None = rng(0.5, 500.0, None, lo_open=True, optional=True)
+    focal_px: float | None = rng(0.0, 1e6, None, lo_open=True, optional=True)  # starting focal length without EXIF
+    intrinsics: str = choice(INTRINSICS, "auto")  # auto: fixed with EXIF, refined without; fixed; refine
+    # a ChArUco board under the fruit (photogrammetry.board.parse_board): poses, scale
+    board: str | None = text(None, optional=True)
     sfm: SfmOptions = field(default_factory=SfmOptions)
 
 
@@ -172,8 +182,17 @@ def _key(*parts) -> str:
     return hashlib.sha256(json.dumps([WORK_FORMAT, *parts], sort_keys=True, default=str).encode()).hexdigest()[:20]
 
 
+# The add-berry flags whose names are not their option's (the rest: --max-size-cm for max_size_cm).
+_FLAGS = {"dense_method": "--dense", "target_faces": "--faces", "num_threads": "--threads", "refine": "--no-refine"}
+
+
 def _check_options(photos_dir, berry_id: str, berries_dir, opt: AddBerryOptions) -> _Run:
     """Everything that can be refused before a photo is opened."""
+    try:
+        validate(opt)  # each option's range or choices, as declared above
+    except InputError as e:  # in the command's words: the flag, not the field
+        raise InputError(None, f"{_FLAGS.get(e.field, '--' + e.field.replace('_', '-'))}: {_bare(e)}",
+                         field=e.field) from None
     photos_dir = Path(photos_dir)
     validate_id(berry_id, photos_dir)
     out = Path(berries_dir) / berry_id
@@ -188,29 +207,16 @@ def _check_options(photos_dir, berry_id: str, berries_dir, opt: AddBerryOptions)
     spec = scalemod.ScaleSpec("board", 0.0) if board is not None else scalemod.parse_scale(opt.scale)
     lo, hi = BERRY_SIZE_RANGE_M
     if opt.max_size_cm is not None:
-        if not 0.5 < opt.max_size_cm <= 500:
-            raise InputError(None, f"--max-size-cm {opt.max_size_cm:g} must be in (0.5, 500] centimetres",
-                             field="max_size_cm")
         hi = opt.max_size_cm / 100.0
     if spec.method == "berry_length" and not lo <= spec.value <= hi:
         raise InputError(None, f"--scale berry_length={spec.value:g} is {spec.value * 100:.3g} cm, outside a "
                          f"berry's {lo * 100:g}-{hi * 100:g} cm (the length is in metres: 0.045 for 4.5 cm); for a "
                          f"larger object pass --max-size-cm", field="scale")
-    if opt.background not in ADD_BERRY_BACKGROUNDS:
-        raise InputError(None, f"--background must be one of {', '.join(ADD_BERRY_BACKGROUNDS)}, got "
-                         f"{opt.background!r}", field="background")
-    if opt.calyx not in ("auto", "none"):
-        raise InputError(None, f"--calyx must be auto or none, got {opt.calyx!r}", field="calyx")
-    if opt.intrinsics not in INTRINSICS:
-        raise InputError(None, f"--intrinsics must be one of {', '.join(INTRINSICS)}, got {opt.intrinsics!r}",
-                         field="intrinsics")
     if not atlas_fits(opt.target_faces, opt.texture_size):  # else found only after the dense surface
         size = next(s for s in (512, 1024, 2048, 4096, 8192) if atlas_fits(opt.target_faces, s))
         raise InputError(None, f"--texture-size {opt.texture_size} is too small for --faces {opt.target_faces} "
                          f"(one texture cell per two faces, {atlas_cell_px(opt.target_faces, opt.texture_size):.1f} px "
                          f"each, need 7): pass --texture-size {size} or fewer --faces", field="texture_size")
-    if opt.focal_px is not None and not opt.focal_px > 0:
-        raise InputError(None, f"--focal-px must be a positive number of pixels, got {opt.focal_px}", field="focal_px")
     if opt.keep_work:
         work = Path(opt.keep_work)
         if work.exists() and (not work.is_dir() or any(work.iterdir())) and not (work / WORK_MARKER).is_file():

@@ -7,6 +7,7 @@ never in the build's driver process.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 
@@ -42,24 +43,16 @@ def reconstruct_berry_job(photos_dir: str, berry_id: str, berries_dir: str, opti
                           overwrite: bool = False) -> dict:
     """Photos -> berry asset in ``berries_dir/<berry_id>`` (add_berry builds it in a temporary
     folder and renames it, so a killed job leaves no half-made asset). ``options``: the fields of
-    photogrammetry.add_berry.AddBerryOptions (``sfm`` as a mapping of SfmOptions fields)."""
-    import dataclasses
-
+    photogrammetry.add_berry.AddBerryOptions (``sfm`` as a mapping of SfmOptions fields), read and
+    checked by straw3d.config_file.load."""
     from photogrammetry.add_berry import AddBerryOptions, add_berry
-    from photogrammetry.sfm import SfmOptions
     from straw3d.berries.asset import load_berry
-    from straw3d.errors import InputError
+    from straw3d.config_file import load
 
-    kwargs = dict(options or {})
-    known = {f.name for f in dataclasses.fields(AddBerryOptions)}
-    unknown = sorted(set(kwargs) - known)
-    if unknown:
-        raise InputError(None, f"unknown add_berry option(s) {unknown}; known: {sorted(known)}",
-                         field=f"build.reconstruct.{unknown[0]}")
-    if isinstance(kwargs.get("sfm"), dict):
-        kwargs["sfm"] = SfmOptions(**kwargs["sfm"])
-    kwargs["overwrite"] = bool(overwrite or kwargs.get("overwrite", False))
-    qa = add_berry(Path(photos_dir), berry_id, Path(berries_dir), AddBerryOptions(**kwargs))
+    # Read as the config is: an unknown or bad option names build.reconstruct.<key>.
+    opt = load(AddBerryOptions, dict(options or {}), None, "build.reconstruct")
+    opt = dataclasses.replace(opt, overwrite=bool(overwrite or opt.overwrite))
+    qa = add_berry(Path(photos_dir), berry_id, Path(berries_dir), opt)
     asset = load_berry(Path(berries_dir) / berry_id)
     return {"berry_id": asset.id, "root": str(asset.root), "content_hash": asset.content_hash,
             "qa_keys": sorted(qa) if isinstance(qa, dict) else []}

@@ -1,0 +1,90 @@
+"""One config schema, one validator (straw3d.config_file): a worked example of each kind of error.
+
+Every section of a Straw3D config (render, build, train) and add_berry's options are dataclasses
+whose fields declare their range or choices; ``config_file.load`` reads a mapping into them and
+``config_file.validate`` checks them. Each message names the file and the dotted field.
+
+Mutants seen to fail (each tried once, then reverted):
+* ``validate`` not walking into nested dataclasses (its ``elif dataclasses.is_dataclass(v)``
+  branch removed): the out-of-range ``render.scene.leaves.count`` and ``render.camera.focal_mm``
+  pass unnoticed;
+* ``validate`` ignoring a holder's checks for a plain dataclass (``checks.get(f.name) or`` dropped):
+  geometry's Rig is not checked, ``render.camera.focal_mm: 0.5`` passes;
+* ``_read`` not rejecting unknown keys below the top (``reject_unknown`` only when ``prefix`` is None):
+  ``render.scene.peduncle.lenght_m`` is silently dropped;
+* ``_validate_overrides`` returning at once: ``train.keypoints.epochs: 0`` passes.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import pytest
+import yaml
+
+from straw3d.errors import InputError
+from straw3d.geometry.camera import Rig
+from straw3d.pipeline.config import Straw3DConfig
+
+BUILD = {"berries": "b", "out": "o"}
+
+
+def _error(tmp_path, doc) -> str:
+    path = tmp_path / "straw3d.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    with pytest.raises(InputError) as e:
+        Straw3DConfig.from_yaml(path)
+    assert str(e.value).startswith(f"{path}: field '"), str(e.value)  # the file first, then the field
+    return str(e.value)
+
+
+@pytest.mark.parametrize("doc, field, says", [
+    # a value out of its declared range, three sections deep
+    ({"render": {"scene": {"leaves": {"count": [0, 99]}}}}, "render.scene.leaves.count", "99 is out of range [0, 64]"),
+    # a bad choice
+    ({"render": {"denoiser": "FOO"}}, "render.denoiser", "expected one of ('OPENIMAGEDENOISE', 'OPTIX'), got 'FOO'"),
+    # an unknown nested key
+    ({"render": {"scene": {"peduncle": {"lenght_m": [0.01, 0.02]}}}}, "render.scene.peduncle.lenght_m",
+     "unknown setting(s) ['lenght_m']"),
+    # the camera is geometry's Rig; its ranges are declared with the render section
+    ({"render": {"camera": {"focal_mm": 0.5}}}, "render.camera.focal_mm", "0.5 is out of range [1, 2000]"),
+    ({"render": {"theta": {"start": 50.0, "stop": 40.0}}}, "render.theta.stop", "40.0 is below start 50.0"),
+    # the seed is read once, at the top: the build section has none
+    ({"seed": 1, "build": {**BUILD, "seed": 2}}, "build.seed", "unknown setting(s) ['seed']"),
+    ({"build": {**BUILD, "shared_fs": True}}, "build.shared_fs", "only makes sense with executor: ray"),
+    ({"build": {**BUILD, "card": {"contact_sheets": -1}}}, "build.card.contact_sheets", "out of range [0, 1000]"),
+    # the train section checks its overrides as `straw3d train --set` does
+    ({"train": {"keypoints": {"epochs": 0}}}, "train.keypoints.epochs", "0 is out of range [1, 100000]"),
+    ({"train": {"theta": {"n_stacks": 2}}}, "train.theta.n_stacks", "unknown setting(s) ['n_stacks']"),
+    ({"train": {"preset": "huge"}}, "train.preset", "expected one of ('paper', 'cpu-small'), got 'huge'"),
+    ({"rendr": {}}, "rendr", "unknown section(s) ['rendr']"),
+])
+def test_each_error_names_the_file_and_the_dotted_field(tmp_path, doc, field, says):
+    msg = _error(tmp_path, doc)
+    assert f"field '{field}'" in msg and says in msg, msg
+
+
+def test_one_config_read_once():
+    cfg = Straw3DConfig.from_dict({"seed": 7, "render": {"camera": {"distance_m": 0.5}}, "build": BUILD,
+                                   "train": {"preset": "cpu-small", "keypoints": {"epochs": 3}}})
+    assert type(cfg.render.camera) is Rig and cfg.render.camera.distance_m == 0.5
+    assert cfg.build.seed == 7 and cfg.build.render is cfg.render  # the build is given what the top read
+    assert cfg.train.keypoints == {"epochs": 3} and cfg.train.preset == "cpu-small"
+    assert Straw3DConfig.from_dict({"seed": 7, "build": BUILD}, seed=9).build.seed == 9  # --seed
+
+
+def test_train_set_and_add_berry_options_share_the_validator():
+    from straw3d.config_file import load
+    from straw3d.train.presets import preset_config
+
+    with pytest.raises(InputError, match=r"--set optimizer: expected one of \('adam', 'rmsprop'\)"):
+        preset_config("keypoints", "paper", {"optimizer": "sgd"})
+    add_berry = importlib.import_module("photogrammetry.add_berry")
+    with pytest.raises(InputError, match=r"field 'build.reconstruct.calyx': expected one of \('auto', 'none'\)"):
+        load(add_berry.AddBerryOptions, {"calyx": "maybe"}, None, "build.reconstruct")
+    with pytest.raises(InputError, match=r"field 'build.reconstruct.sfm.seeed': unknown setting"):
+        load(add_berry.AddBerryOptions, {"sfm": {"seeed": 1}}, None, "build.reconstruct")
+    opt = load(add_berry.AddBerryOptions, {"sfm": {"seed": 3}, "resolution": 96}, None, "build.reconstruct")
+    assert (opt.sfm.seed, opt.resolution) == (3, 96)
+    # the one declared choice of dense methods is dense_surface's (kept out of add_berry's imports)
+    assert add_berry.DENSE_METHODS == importlib.import_module("photogrammetry.dense_surface").METHODS
