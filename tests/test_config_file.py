@@ -88,3 +88,16 @@ def test_train_set_and_add_berry_options_share_the_validator():
     assert (opt.sfm.seed, opt.resolution) == (3, 96)
     # the one declared choice of dense methods is dense_surface's (kept out of add_berry's imports)
     assert add_berry.DENSE_METHODS == importlib.import_module("photogrammetry.dense_surface").METHODS
+
+
+def test_train_reads_the_config_train_section_under_preset_and_set(tmp_path):
+    from argparse import Namespace
+
+    from straw3d.commands.train import preset_and_overrides
+
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump({"train": {"preset": "cpu-small", "theta": {"epochs": 3, "lr": 0.01}}}))
+    args = Namespace(kind="theta", preset=None, set=["epochs=2"], config=str(path))
+    assert preset_and_overrides(args) == ("cpu-small", {"epochs": 2, "lr": 0.01})
+    assert preset_and_overrides(Namespace(kind="keypoints", preset="paper", set=None, config=str(path))) == ("paper", {})
+    assert preset_and_overrides(Namespace(kind="keypoints", preset=None, set=None, config=None)) == ("paper", {})

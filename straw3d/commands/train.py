@@ -35,12 +35,24 @@ def _n_a(x, fmt=".2f"):
     return "n/a" if x is None else format(x, fmt)
 
 
+def preset_and_overrides(args) -> tuple[str, dict]:
+    """The preset and overrides a run trains with: ``--config``'s ``train:`` section (its preset,
+    its settings for this kind), then ``--preset`` and ``--set`` over it."""
+    preset, overrides = args.preset, _parse_set(args.set)
+    if getattr(args, "config", None):
+        from straw3d.pipeline.config import Straw3DConfig
+
+        section = Straw3DConfig.from_yaml(args.config).train
+        preset, overrides = preset or section.preset, {**getattr(section, args.kind), **overrides}
+    return preset or "paper", overrides
+
+
 def cmd_train(args) -> int:
     from straw3d.train.trainer import train
 
-    overrides = _parse_set(args.set)
+    preset, overrides = preset_and_overrides(args)
     _threads(args)
-    out = train(args.kind, args.data, args.fold, args.out, preset=args.preset, seed=args.seed, resume=args.resume,
+    out = train(args.kind, args.data, args.fold, args.out, preset=preset, seed=args.seed, resume=args.resume,
                 overrides=overrides, imagenet_weights=args.imagenet_weights, device=args.device,
                 splits_file=args.splits)
     rec = json.loads((out / "run.json").read_text())
@@ -136,7 +148,10 @@ def register(subparsers) -> None:
     p.add_argument("--data", required=True, help="dataset folder (shards/, manifest.json, splits.json)")
     p.add_argument("--fold", type=int, required=True, help="test fold K of DATASET/splits.json (trains on the others)")
     p.add_argument("--out", required=True, help="run folder (run.json, checkpoint.pt, model.pt)")
-    p.add_argument("--preset", default="paper", choices=sorted(PRESETS["keypoints"]))
+    p.add_argument("--preset", default=None, choices=sorted(PRESETS["keypoints"]),
+                   help="paper (default) or cpu-small; default: the --config's train.preset")
+    p.add_argument("--config", default=None, metavar="FILE",
+                   help="a Straw3D config whose train: section gives the preset and settings (--set overrides)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--resume", action="store_true", help="continue from RUN_DIR/checkpoint.pt")
     p.add_argument("--splits", default=None, metavar="FILE",
