@@ -158,7 +158,7 @@ def test_errors_before_sfm_name_berry_step_and_existing_options(tmp_path, closeu
         "malformed top": ([few, "--top", "left,up"], r"berry 'b', options: --top: expected X,Y,Z .* or PHOTO:U,V"),
         "berry length out of range": ([few, "--scale", "berry_length=0.3"],
                                       r"options: .*30 cm, outside a berry's 0.5-12 cm.*--max-size-cm"),
-        "bad max size": ([few, "--max-size-cm", "0.1"], r"options: .*--max-size-cm 0.1 must be"),
+        "bad max size": ([few, "--max-size-cm", "0.1"], r"options: --max-size-cm: 0.1 is out of range \(0.5, 500\]"),
         "texture too small": ([few, "--texture-size", "256", "--faces", "4000"],
                               r"options: --texture-size 256 is too small for --faces 4000.*--texture-size 512"),
         "not a work folder": ([few, "--keep-work", few], r"--keep-work: this folder exists and is not"),
