@@ -117,8 +117,6 @@ class _Run:
     board: object = None  # photogrammetry.board.BoardSpec, with --board
     work: Path | None = None
     keep: bool = False
-    sfm_key: str = ""
-    example_photo: str = "photo_012.jpg"  # a registered photo, for the hints in error messages
     timings: dict = field(default_factory=dict)
     reused: list = field(default_factory=list)
 
@@ -256,7 +254,8 @@ def _work_folder(run: _Run):
 
 
 def add_berry(photos_dir, berry_id: str, berries_dir, options: AddBerryOptions | None = None) -> dict:
-    """Reconstruct ``berries_dir/<berry_id>/`` from ``photos_dir``; returns the QA summary.
+    """Reconstruct ``berries_dir/<berry_id>/`` from ``photos_dir``; returns the QA summary
+    (:class:`QASummary` as the dict ``qa/qa.json`` holds).
 
     Raises :class:`InputError` (bad photos, options) or :class:`BerryError` (reconstruction
     failed) with the berry, step and option named; nothing is left in ``berries_dir`` on failure.
@@ -272,8 +271,8 @@ def add_berry(photos_dir, berry_id: str, berries_dir, options: AddBerryOptions |
         scaled = scale(run, recon)
         surf = surface(run, recon, scaled)
         qa = assemble(run, recon, scaled, surf, t_all)
-    log.info("berry %s: asset written to %s in %.1f s", berry_id, run.out, qa["timings_s"]["total"])
-    return qa
+    log.info("berry %s: asset written to %s in %.1f s", berry_id, run.out, qa.timings_s["total"])
+    return qa.to_dict()
 
 
 # ---- 1. reconstruct ------------------------------------------------------------------------------
@@ -285,6 +284,8 @@ class Reconstruction:
     mask_stats: dict
     sfm: SfmResult
     intrinsics: dict
+    sfm_key: str  # the SfM stage's cache key: the surface's depends on it
+    example_photo: str  # a registered photo, for the hints in error messages
 
 
 def _photo_fingerprint(photos: PhotoSet) -> list:
@@ -339,17 +340,16 @@ def reconstruct(run: _Run) -> Reconstruction:
     with run.step("sfm"):
         refine = opt.intrinsics == "refine" or (opt.intrinsics == "auto" and not photos.focal_source.startswith("exif"))
         sfm_opt = dataclasses.replace(opt.sfm, seed=opt.seed, num_threads=opt.num_threads, refine_focal=refine)
-        run.sfm_key = _key("sfm", mask_key, dataclasses.asdict(sfm_opt), photos.focal_px,
+        sfm_key = _key("sfm", mask_key, dataclasses.asdict(sfm_opt), photos.focal_px,
                            run.board.describe() if run.board else None)
-        sfm = _load_sfm(work / "sfm") if run.cached("sfm", run.sfm_key) else None
+        sfm = _load_sfm(work / "sfm") if run.cached("sfm", sfm_key) else None
         if sfm is None:
             run.reused = [r for r in run.reused if r != "sfm"]
             shutil.rmtree(work / "sfm", ignore_errors=True)
             sfm = run_sfm(photos, feature_dir, work / "sfm", run.berry_id, sfm_opt, board_poses=poses)
             _save_sfm(work / "sfm", sfm)
-            run.completed("sfm", run.sfm_key)
+            run.completed("sfm", sfm_key)
         intrinsics = _intrinsics_report(photos, sfm, refine)
-        run.example_photo = sfm.registered[len(sfm.registered) // 2]
     if background == "scene":
         with run.step("scene_masks"):
             shutil.rmtree(mask_dir, ignore_errors=True)
@@ -369,7 +369,8 @@ def reconstruct(run: _Run) -> Reconstruction:
                     masks[h.photo] = cv2.imread(str(mask_dir / (h.photo + ".png")), cv2.IMREAD_GRAYSCALE) > 127
             for h in pixel_hints:
                 check_pixel_hint(h, photos.names, cams, masks)
-    return Reconstruction(photos=photos, mask_dir=mask_dir, mask_stats=mask_stats, sfm=sfm, intrinsics=intrinsics)
+    return Reconstruction(photos=photos, mask_dir=mask_dir, mask_stats=mask_stats, sfm=sfm, intrinsics=intrinsics,
+                          sfm_key=sfm_key, example_photo=sfm.registered[len(sfm.registered) // 2])
 
 
 def _pinhole_k(photos: PhotoSet) -> np.ndarray:
@@ -466,6 +467,7 @@ class Scaled:
     images: list[np.ndarray]  # undistorted RGB, one per camera
     masks: list[np.ndarray]  # undistorted bool
     size_m: float  # the coarse hull's largest extent
+    spec: scalemod.ScaleSpec  # the scale as applied (a board's: its measured factor)
 
 
 def scale(run: _Run, recon: Reconstruction) -> Scaled:
@@ -476,7 +478,7 @@ def scale(run: _Run, recon: Reconstruction) -> Scaled:
             factor = spec.value
         elif spec.method == "board":
             factor = float(sfm.board["metres_per_sfm_unit"])
-            run.spec = spec = scalemod.ScaleSpec("board", factor)
+            spec = scalemod.ScaleSpec("board", factor)
             log.info("berry %s: scale from the board: %.5g m per SfM unit (%d photos)", run.berry_id, factor,
                      sfm.board["photos_fitted"])
         else:  # berry_length is applied once the key points exist; start from the rig's distance
@@ -488,8 +490,8 @@ def scale(run: _Run, recon: Reconstruction) -> Scaled:
         size = _hull_size(masks, cams)
         lo, hi = run.size_range_m
         if spec.method != "berry_length" and not lo <= size <= hi:
-            raise BerryError(run.berry_id, _size_message(run, size))
-    return Scaled(factor=factor, centre=centre, cameras=cams, images=images, masks=masks, size_m=size)
+            raise BerryError(run.berry_id, _size_message(run, spec, size))
+    return Scaled(factor=factor, centre=centre, cameras=cams, images=images, masks=masks, size_m=size, spec=spec)
 
 
 def _hull_size(masks, cams) -> float:
@@ -501,13 +503,13 @@ def _hull_size(masks, cams) -> float:
     return float(np.ptp(hull.vertices, axis=0).max())
 
 
-def _size_message(run: _Run, size: float) -> str:
+def _size_message(run: _Run, spec: scalemod.ScaleSpec, size: float) -> str:
     lo, hi = run.size_range_m
-    given = f"--scale {run.spec.method}={run.spec.value:g}" + (" (the default)" if run.opt.scale is None else "")
-    if run.spec.method == "board":
+    given = f"--scale {spec.method}={spec.value:g}" + (" (the default)" if run.opt.scale is None else "")
+    if spec.method == "board":
         given = f"the scale from --board {run.board.describe()}"
         fix = "check the board's square and marker sizes (millimetres, as printed) in --board"
-    elif run.spec.method == "factor":
+    elif spec.method == "factor":
         fix = "check --scale factor=F (metres per SfM unit), or pass --scale berry_length=<top-tip in metres>"
     elif size > hi:
         fix = ("if the camera was closer than that, pass --scale camera_distance=<metres> (the size is "
@@ -547,7 +549,7 @@ def surface(run: _Run, recon: Reconstruction, scaled: Scaled) -> Surface:
     import trimesh
 
     opt, recon_dir = run.opt, run.work / "recon"
-    key = _key("surface", run.sfm_key, repr(scaled.factor), opt.resolution, opt.refine, opt.dense_method,
+    key = _key("surface", recon.sfm_key, repr(scaled.factor), opt.resolution, opt.refine, opt.dense_method,
                opt.target_faces, opt.texture_size)
     if run.cached("surface", key):
         meta = json.loads((recon_dir / "surface.json").read_text())
@@ -601,21 +603,22 @@ def _keypoint(hint: KeypointHint | None, scaled: Scaled, k: float, mesh):
     return point_from_pixel(hint, cam, mesh, k).tolist()
 
 
-def _keypoint_error(run: _Run, e: InputError, mesh) -> Straw3DError:
+def _keypoint_error(run: _Run, recon: Reconstruction, scaled: Scaled, e: InputError, mesh) -> Straw3DError:
     """import_mesh's errors, in add-berry's words and options."""
     kept = run.work / "recon" / "recon.obj"
     where = (f"the kept mesh {kept}" if run.keep else "the mesh a --keep-work DIR keeps (DIR/recon/recon.obj)")
     if e.field == "top" and "cannot find the top" in str(e):
         why = str(e).split("cannot find the top: ", 1)[1].split("; give", 1)[0]
         return BerryError(run.berry_id, f"cannot find the top (stem attachment): {why}. Give it as a pixel of one "
-                          f"photo, --top PHOTO:U,V (e.g. --top {run.example_photo}:812,455), or as X,Y,Z in the "
+                          f"photo, --top PHOTO:U,V (e.g. --top {recon.example_photo}:812,455), or as X,Y,Z in the "
                           f"coordinates of {where}; if the object has no calyx also pass --calyx none")
     if e.field in ("top", "tip"):
         given = run.hints[e.field]
         return BerryError(run.berry_id, f"{_bare(e)} (--{e.field} {given.describe() if given else 'not given'}): give "
                           f"--top and --tip as PHOTO:U,V pixels or X,Y,Z points in the coordinates of {where}")
     if e.field == "units":  # the mesh is out of range though the coarse hull was not (close to a bound)
-        return BerryError(run.berry_id, _size_message(run, float(np.ptp(mesh.vertices, axis=0).max())).replace(
+        size = float(np.ptp(mesh.vertices, axis=0).max())
+        return BerryError(run.berry_id, _size_message(run, scaled.spec, size).replace(
             "a coarse visual hull, measured right after structure from motion", "the reconstructed mesh"))
     if e.field == "length":
         return BerryError(run.berry_id, f"{_bare(e)}: check --scale berry_length=<top-tip in metres> and the key "
@@ -623,10 +626,43 @@ def _keypoint_error(run: _Run, e: InputError, mesh) -> Straw3DError:
     return e
 
 
-def assemble(run: _Run, recon: Reconstruction, scaled: Scaled, surf: Surface, t_all: float) -> dict:
+@dataclass
+class QASummary:
+    """What ``qa/qa.json`` records (``to_dict``, in this order) and :func:`add_berry` returns."""
+
+    berry_id: str
+    photos: int
+    registered: int
+    unregistered: list
+    mean_reprojection_error_px: float
+    sparse_points: int
+    focal_px: float
+    focal_source: str
+    intrinsics: dict
+    distortion_k: float
+    masks: dict  # background, manual: how many photos came with a user's mask
+    mesh: dict  # faces, vertices, watertight, dense, clean, texture
+    scale: dict  # the scale as applied, its factor and a sentence saying how
+    board: dict | None
+    size_check: dict
+    keypoints: dict  # "top"/"tip" -> the hint as given, or None
+    reused_from_work_folder: list
+    warnings: list
+    ground_truth: dict | None  # accuracy against the virtual rig's truth, when the photos have it
+    timings_s: dict
+    sheet: dict | None = None  # the QA sheet's files
+
+    def to_dict(self) -> dict:
+        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        if d["sheet"] is None:
+            del d["sheet"]
+        return d
+
+
+def assemble(run: _Run, recon: Reconstruction, scaled: Scaled, surf: Surface, t_all: float) -> QASummary:
     from straw3d.berries.import_mesh import import_mesh
 
-    opt, sfm, photos, spec = run.opt, recon.sfm, recon.photos, run.spec
+    opt, sfm, photos, spec = run.opt, recon.sfm, recon.photos, scaled.spec
     with run.step("berry_frame"):
         top = _keypoint(run.hints["top"], scaled, sfm.distortion_k, surf.mesh)
         tip = _keypoint(run.hints["tip"], scaled, sfm.distortion_k, surf.mesh)
@@ -638,7 +674,7 @@ def assemble(run: _Run, recon: Reconstruction, scaled: Scaled, surf: Surface, t_
                                 length_m=spec.value if spec.method == "berry_length" else None,
                                 max_size_m=run.size_range_m[1])
         except InputError as e:
-            raise _keypoint_error(run, e, surf.mesh) from None
+            raise _keypoint_error(run, recon, scaled, e, surf.mesh) from None
         # A berry_length scale is applied inside import_mesh: carry it to the cameras and mesh.
         extra = float(asset.extra["import"]["scale_to_metres"])
         factor = scaled.factor * extra
@@ -664,31 +700,21 @@ def assemble(run: _Run, recon: Reconstruction, scaled: Scaled, surf: Surface, t_
         to_berry[:3, :3] /= extra  # source_to_berry maps the kept mesh's frame; cams are rescaled already
         berry_cams = [_transform_camera(c, to_berry) for c in cams]
         save_cameras_json(qa_dir / "cameras.json", berry_cams, extra={"world": "berry frame of berry.yaml"})
-        qa = {
-            "berry_id": run.berry_id,
-            "photos": len(photos.names),
-            "registered": len(sfm.registered),
-            "unregistered": sfm.unregistered,
-            "mean_reprojection_error_px": sfm.mean_reproj_error_px,
-            "sparse_points": int(len(sfm.points)),
-            "focal_px": recon.intrinsics["focal_px"],
-            "focal_source": recon.intrinsics["source"],
-            "intrinsics": recon.intrinsics,
-            "distortion_k": sfm.distortion_k,
-            "masks": {"background": recon.mask_stats["background"],
-                      "manual": sum(1 for s in recon.mask_stats["photos"].values() if s["source"] == "manual")},
-            "mesh": {"faces": int(len(mesh.faces)), "vertices": int(len(mesh.vertices)),
-                     "watertight": bool(mesh.is_watertight), "dense": surf.dense_meta,
-                     "clean": mesh.metadata.get("clean"), "texture": textured.metadata.get("texture")},
-            "scale": {**spec.to_dict(), "factor_m_per_sfm_unit": factor, "how": _scale_sentence(spec)},
-            "board": sfm.board,
-            "size_check": {"coarse_hull_m": scaled.size_m * extra, "range_m": list(run.size_range_m)},
-            "keypoints": {k: (h.describe() if h else None) for k, h in run.hints.items()},
-            "reused_from_work_folder": run.reused,
-            "warnings": photos.warnings,
-            "ground_truth": truth,
-            "timings_s": timings,
-        }
+        qa = QASummary(
+            berry_id=run.berry_id, photos=len(photos.names), registered=len(sfm.registered),
+            unregistered=sfm.unregistered, mean_reprojection_error_px=sfm.mean_reproj_error_px,
+            sparse_points=int(len(sfm.points)), focal_px=recon.intrinsics["focal_px"],
+            focal_source=recon.intrinsics["source"], intrinsics=recon.intrinsics, distortion_k=sfm.distortion_k,
+            masks={"background": recon.mask_stats["background"],
+                   "manual": sum(1 for s in recon.mask_stats["photos"].values() if s["source"] == "manual")},
+            mesh={"faces": int(len(mesh.faces)), "vertices": int(len(mesh.vertices)),
+                  "watertight": bool(mesh.is_watertight), "dense": surf.dense_meta,
+                  "clean": mesh.metadata.get("clean"), "texture": textured.metadata.get("texture")},
+            scale={**spec.to_dict(), "factor_m_per_sfm_unit": factor, "how": _scale_sentence(spec)},
+            board=sfm.board,
+            size_check={"coarse_hull_m": scaled.size_m * extra, "range_m": list(run.size_range_m)},
+            keypoints={k: (h.describe() if h else None) for k, h in run.hints.items()},
+            reused_from_work_folder=run.reused, warnings=photos.warnings, ground_truth=truth, timings_s=timings)
         loaded = load_berry(tmp, verify_hash=False)
         loaded.extra["photogrammetry"] = {
             "photos": len(photos.names), "registered": len(sfm.registered),
@@ -697,10 +723,10 @@ def assemble(run: _Run, recon: Reconstruction, scaled: Scaled, surf: Surface, t_
             "focal_px": round(recon.intrinsics["focal_px"], 2), "focal_source": recon.intrinsics["source"],
             "seed": opt.seed, "dense_method": (surf.dense_meta or {}).get("method"), "qa": "qa/qa.json",
         }
-        _qa_sheet(tmp, textured, cams, scaled.images, scaled.masks, qa)
+        qa = dataclasses.replace(qa, sheet=_qa_sheet(tmp, textured, cams, scaled.images, scaled.masks, qa))
         timings["qa"] = round(time.perf_counter() - t, 3)
         timings["total"] = round(time.perf_counter() - t_all, 3)
-        atomic.write_json(qa_dir / "qa.json", qa)
+        atomic.write_json(qa_dir / "qa.json", qa.to_dict())
         write_berry_yaml(loaded)
         tmp.chmod(0o755)
     return qa
@@ -762,12 +788,12 @@ def _ground_truth_report(photos_dir: Path, sfm_cams: list[Camera], recon_cams: l
     return out
 
 
-def _qa_sheet(asset_dir: Path, mesh, cams: list[Camera], images, masks, qa: dict) -> None:
+def _qa_sheet(asset_dir: Path, mesh, cams: list[Camera], images, masks, qa: QASummary) -> dict:
     """The QA sheet (photos beside renders of the reconstruction from the same cameras) and
     report of :func:`photogrammetry.qa.qa_report`, in the reconstruction's own frame."""
     from photogrammetry.qa import qa_report
 
-    stats = {"berry_id": qa["berry_id"], "registered": qa["registered"], "photos": qa["photos"],
-             "reprojection_error_px": qa["mean_reprojection_error_px"], "points": qa["sparse_points"]}
+    stats = {"berry_id": qa.berry_id, "registered": qa.registered, "photos": qa.photos,
+             "reprojection_error_px": qa.mean_reprojection_error_px, "points": qa.sparse_points}
     qa_report(asset_dir, mesh, cams, images, stats, masks=masks)
-    qa["sheet"] = {"png": "qa/sheet.png", "report": "qa/report.json"}
+    return {"png": "qa/sheet.png", "report": "qa/report.json"}

@@ -99,5 +99,6 @@ def test_train_reads_the_config_train_section_under_preset_and_set(tmp_path):
     path.write_text(yaml.safe_dump({"train": {"preset": "cpu-small", "theta": {"epochs": 3, "lr": 0.01}}}))
     args = Namespace(kind="theta", preset=None, set=["epochs=2"], config=str(path))
     assert preset_and_overrides(args) == ("cpu-small", {"epochs": 2, "lr": 0.01})
-    assert preset_and_overrides(Namespace(kind="keypoints", preset="paper", set=None, config=str(path))) == ("paper", {})
+    paper = Namespace(kind="keypoints", preset="paper", set=None, config=str(path))
+    assert preset_and_overrides(paper) == ("paper", {})
     assert preset_and_overrides(Namespace(kind="keypoints", preset=None, set=None, config=None)) == ("paper", {})
