@@ -1,9 +1,9 @@
 """Reading a Straw3D config: the one way a setting is declared, read and checked.
 
-A setting is a dataclass field declared with one of the helpers below (:func:`rng`,
-:func:`choice`, :func:`interval`, :func:`vector`, :func:`flag`, :func:`text`, :func:`folder`),
-which put its range or choices in the field's metadata; a field whose value is a dataclass is a
-section and is walked in turn. :func:`validate` is the one check (every section, every field) and
+A setting is a dataclass field declared with one of the helpers below (:func:`rng`, :func:`choice`,
+:func:`interval`, :func:`vector`, :func:`flag`, :func:`text`, :func:`folder`, :func:`mapping`,
+:func:`overrides`), which put its range or choices in the field's metadata; a field whose value is
+a dataclass is a section (:func:`section`) and is walked in turn. :func:`validate` is the one check (every section, every field) and
 :func:`load` reads a mapping into a dataclass (unknown keys refused, sections read recursively)
 and validates it. Whichever section finds a problem, it reads the same: an
 :class:`~straw3d.errors.InputError` naming the file and the dotted field (``render.scene.leaves.count``).
@@ -33,7 +33,8 @@ _GIVEN = "straw3d.given"  # a field set by the section's holder, not read from t
 
 @dataclass(frozen=True)
 class Check:
-    """What a field may hold. ``kind``: number, choice, interval, vector, flag, text or folder."""
+    """What a field may hold. ``kind``: number, choice, interval, vector, flag, text, folder, mapping
+    or overrides."""
 
     kind: str
     lo: float = -math.inf
@@ -93,6 +94,11 @@ def folder(default=dataclasses.MISSING, *, optional=False, what="a folder", exis
     return _field(Check("folder", optional=optional, what=what, exists=exists), default)
 
 
+def mapping(*, what="a mapping"):
+    """A mapping its user reads (``build.reconstruct``: add_berry's options, read in the job)."""
+    return field(default_factory=dict, metadata={_CHECK: Check("mapping", what=what)})
+
+
 def overrides(cls):
     """A mapping setting some fields of the dataclass ``cls``, each checked as ``cls`` declares it
     (a train preset's ``--set``-style overrides, ``train: {keypoints: {epochs: 5}}``)."""
@@ -147,6 +153,8 @@ def _problem(c: Check, v, obj) -> str | None:
         return None if isinstance(v, bool) else f"expected true or false, got {v!r}"
     if c.kind == "text":
         return None if isinstance(v, str) else f"expected {c.what}{' or null' if c.optional else ''}, got {v!r}"
+    if c.kind == "mapping":
+        return None if isinstance(v, dict) else f"expected {c.what}, got {v!r}"
     if c.kind == "folder":
         if v is None or v == "" or not isinstance(v, (str, Path)):
             return f"missing: {c.what} is required" if v in (None, "") else f"expected a folder path, got {v!r}"

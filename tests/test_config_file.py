@@ -53,6 +53,7 @@ def _error(tmp_path, doc) -> str:
     ({"seed": 1, "build": {**BUILD, "seed": 2}}, "build.seed", "unknown setting(s) ['seed']"),
     ({"build": {**BUILD, "shared_fs": True}}, "build.shared_fs", "only makes sense with executor: ray"),
     ({"build": {**BUILD, "card": {"contact_sheets": -1}}}, "build.card.contact_sheets", "out of range [0, 1000]"),
+    ({"build": {**BUILD, "reconstruct": [1]}}, "build.reconstruct", "expected a mapping of add_berry options"),
     # the train section checks its overrides as `straw3d train --set` does
     ({"train": {"keypoints": {"epochs": 0}}}, "train.keypoints.epochs", "0 is out of range [1, 100000]"),
     ({"train": {"theta": {"n_stacks": 2}}}, "train.theta.n_stacks", "unknown setting(s) ['n_stacks']"),
@@ -102,3 +103,31 @@ def test_train_reads_the_config_train_section_under_preset_and_set(tmp_path):
     paper = Namespace(kind="keypoints", preset="paper", set=None, config=str(path))
     assert preset_and_overrides(paper) == ("paper", {})
     assert preset_and_overrides(Namespace(kind="keypoints", preset=None, set=None, config=None)) == ("paper", {})
+
+
+def test_every_setting_declares_its_check():
+    """A field added without a range or choices would go unchecked: each field of the config and of
+    add_berry's options is declared, a section, or given by its holder (SfmOptions, photogrammetry's
+    tuning knobs, is read but not range-checked)."""
+    import dataclasses
+    import typing
+
+    from straw3d.config_file import _CHECK, _FIELDS, _GIVEN, _section_type
+
+    add_berry = importlib.import_module("photogrammetry.add_berry")
+    undeclared = []
+
+    def walk(cls, prefix, holder_checks=()):
+        hints = typing.get_type_hints(cls)
+        for f in dataclasses.fields(cls):
+            if _CHECK in f.metadata or _GIVEN in f.metadata or f.name in holder_checks or prefix + f.name == "sfm":
+                continue
+            sub = _section_type(hints[f.name])
+            if sub is None:
+                undeclared.append(prefix + f.name)
+            else:
+                walk(sub, f"{prefix}{f.name}.", f.metadata.get(_FIELDS, {}))
+
+    walk(Straw3DConfig, "")
+    walk(add_berry.AddBerryOptions, "")
+    assert not undeclared, undeclared

@@ -391,6 +391,6 @@ def _finalize(cfg: BuildConfig, plan: dict | None, report: BuildReport, progress
     report.n_samples = sum(r.n_samples for r in records.values())
     bar.set_postfix_str("dataset card")
     report.card = write_dataset_card(out, failed=report.failed, problems=report.problems,
-                                     n_contact_sheets=cfg.contact_sheets)
+                                     n_contact_sheets=cfg.card.contact_sheets)
     bar.update(1)
     bar.close()

@@ -35,10 +35,10 @@ the make targets), not against the config file.
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
-from straw3d.config_file import choice, flag, folder, given, load, read_config_file, rng, section, text
+from straw3d.config_file import choice, flag, folder, given, load, mapping, read_config_file, rng, section, text
 from straw3d.errors import InputError
 from straw3d.render.config import RenderConfig
 from straw3d.train.presets import TrainConfig
@@ -80,15 +80,12 @@ class BuildConfig:
     retries: int = rng(0, 10, 1, integer=True)
     timeout_s: float = rng(0.0, 1e9, 3600.0, lo_open=True)
     synthetic: SyntheticConfig | None = section(optional=True)
-    reconstruct: dict = field(default_factory=dict)  # photogrammetry.add_berry.AddBerryOptions, read by the job
+    # photogrammetry.add_berry.AddBerryOptions fields, read and checked by the reconstruct job (pipeline/jobs.py)
+    reconstruct: dict = mapping(what="a mapping of add_berry options")
     card: CardConfig = section(CardConfig)
     seed: int = given(0)
     render: RenderConfig = given()
     source: str | None = given()  # the config file this came from, for messages and the card
-
-    @property
-    def contact_sheets(self) -> int:
-        return self.card.contact_sheets
 
     @classmethod
     def from_yaml(cls, path, **overrides) -> BuildConfig:
@@ -112,7 +109,7 @@ class BuildConfig:
                 "retries": self.retries, "timeout_s": self.timeout_s,
                 "synthetic": dataclasses.asdict(self.synthetic) if self.synthetic else None,
                 "reconstruct": dict(self.reconstruct),
-                "card": {"contact_sheets": self.contact_sheets},
+                "card": {"contact_sheets": self.card.contact_sheets},
             },
         }
 
