@@ -30,10 +30,9 @@ class ThetaGrid:
 
 
 # The physical rig the crops are cut from (the paper: Olympus E-50, 45 mm, ~30 cm) is the
-# geometry's Rig; what a config may set it to is declared here, with the rest of the section.
-CAMERA = section(Rig, fields=dict(
-    focal_mm=rng(1.0, 2000.0), sensor_width_mm=rng(1.0, 100.0), width_px=rng(16, 100000, integer=True),
-    height_px=rng(16, 100000, integer=True), distance_m=rng(0.02, 10.0)))
+# geometry's Rig (geometry imports no config code); what a config may set it to is declared here.
+_RIG_CHECKS = dict(focal_mm=rng(1.0, 2000.0), sensor_width_mm=rng(1.0, 100.0), width_px=rng(16, 100000, integer=True),
+                   height_px=rng(16, 100000, integer=True), distance_m=rng(0.02, 10.0))
 
 
 @dataclass
@@ -134,7 +133,7 @@ class RenderConfig:
     image_size: int = rng(16, 4096, 256, integer=True)
     theta: ThetaGrid = section(ThetaGrid)
     n_phi: int = rng(1, 360, 7, integer=True)
-    camera: Rig = CAMERA
+    camera: Rig = section(Rig, fields=_RIG_CHECKS)  # the paper's rig by default
     crop_margin: float = rng(0.0, 1.0, 0.08)  # fraction of the berry's projected extent left free on each side
     samples: int = rng(1, 65536, 4, integer=True)
     max_bounces: int = rng(0, 1024, 3, integer=True)
