@@ -56,7 +56,7 @@ from photogrammetry.texture_bake import atlas_cell_px, atlas_fits
 from straw3d import atomic
 from straw3d.berries.asset import RIPENESS, load_berry, validate_id, write_berry_yaml
 from straw3d.berries.frame import BERRY_SIZE_RANGE_M
-from straw3d.config_file import choice, flag, rng, text, validate
+from straw3d.config_file import choice, flag, rng, section, text, validate
 from straw3d.errors import BerryError, InputError, Straw3DError
 
 log = logging.getLogger(__name__)
@@ -100,7 +100,7 @@ class AddBerryOptions:
     intrinsics: str = choice(INTRINSICS, "auto")  # auto: fixed with EXIF, refined without; fixed; refine
     # a ChArUco board under the fruit (photogrammetry.board.parse_board): poses, scale
     board: str | None = text(None, optional=True)
-    sfm: SfmOptions = field(default_factory=SfmOptions)
+    sfm: SfmOptions = section(SfmOptions)  # photogrammetry.sfm.SfmOptions: each field declares its check
 
 
 # ---- the run: options checked, work folder, steps ------------------------------------------------
@@ -189,8 +189,10 @@ def _check_options(photos_dir, berry_id: str, berries_dir, opt: AddBerryOptions)
     try:
         validate(opt)  # each option's range or choices, as declared above
     except InputError as e:  # in the command's words: the flag, not the field
-        raise InputError(None, f"{_FLAGS.get(e.field, '--' + e.field.replace('_', '-'))}: {_bare(e)}",
-                         field=e.field) from None
+        # SfmOptions has no flags: it is set in a config's build.reconstruct.sfm (or in Python).
+        where = (f"build.reconstruct.{e.field}" if e.field.startswith("sfm.")
+                 else _FLAGS.get(e.field, "--" + e.field.replace("_", "-")))
+        raise InputError(None, f"{where}: {_bare(e)}", field=e.field) from None
     photos_dir = Path(photos_dir)
     validate_id(berry_id, photos_dir)
     out = Path(berries_dir) / berry_id

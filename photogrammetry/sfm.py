@@ -22,12 +22,15 @@ import numpy as np
 
 from photogrammetry.cameras import Camera
 from photogrammetry.photos import PhotoSet
+from straw3d.config_file import choice, flag, rng, vector
 from straw3d.errors import BerryError, InputError
 
 log = logging.getLogger(__name__)
 
 MIN_REGISTERED_FRACTION = 0.70
 TURNTABLE_MODES = ("auto", "on", "off")
+# The models whose parameters are f, cx, cy (and k): what _import_photos writes and _cameras reads.
+CAMERA_MODELS = ("SIMPLE_RADIAL", "SIMPLE_PINHOLE")
 EXHAUSTIVE_MAX_PHOTOS = 100
 # Below this |k| the radial term moves a pixel at the image corner by less than ~0.1 px.
 UNDISTORT_MIN_SHIFT_PX = 0.1
@@ -35,51 +38,52 @@ UNDISTORT_MIN_SHIFT_PX = 0.1
 
 @dataclass
 class SfmOptions:
-    seed: int = 0
-    num_threads: int = -1
+    seed: int = rng(0, 2**63 - 1, 0, integer=True)
+    num_threads: int = rng(-1, 4096, -1, integer=True)  # -1: all cores
     # Exhaustive CPU matching costs features^2 per pair: 4096 took minutes for 80 photos.
-    max_num_features: int = 2048
-    max_image_size: int = 1024  # SIFT runs on photos downscaled to this (keypoints are rescaled)
+    max_num_features: int = rng(64, 65536, 2048, integer=True)
+    max_image_size: int = rng(64, 16384, 1024, integer=True)  # SIFT runs on photos downscaled to this (keypoints are rescaled)
     # A berry fills a fraction of the frame and its achenes are low-contrast: COLMAP's default
     # peak threshold (0.0067) leaves a few hundred features on it, too few across 15-25 deg turns.
-    peak_threshold: float = 0.002
-    camera_model: str = "SIMPLE_RADIAL"
-    min_registered_fraction: float = MIN_REGISTERED_FRACTION
+    peak_threshold: float = rng(0.0, 1.0, 0.002, lo_open=True)
+    camera_model: str = choice(CAMERA_MODELS, "SIMPLE_RADIAL")
+    min_registered_fraction: float = rng(0.0, 1.0, MIN_REGISTERED_FRACTION, lo_open=True)
     # Rendered and real berries give few matches per pair once masked; COLMAP's defaults (100
     # inliers to start, 15 matches per pair) were tuned for buildings.
-    init_min_num_inliers: int = 50
-    min_num_matches: int = 15
+    init_min_num_inliers: int = rng(1, 10**6, 50, integer=True)
+    min_num_matches: int = rng(1, 10**6, 15, integer=True)
     # Guided matching doubled the matching time for no gain (40 views at 640x480: 0.84 % -> 0.67 %
     # centre error without it).
-    guided_matching: bool = False
+    guided_matching: bool = flag(False)
     # Lowe's ratio test: COLMAP's 0.8 first; when photos stay unregistered, the photos are matched
     # again with ``retry_match_max_ratio`` and the model registering more is kept. A smooth peel's
     # pores all look alike, so a true match's second-best candidate is close: at 0.8 one photo of
     # the YCB orange had no match at all with neighbours 32 and 37 deg away (18/20 registered),
     # at 0.9 20/20 (geometric verification removes the extra outliers). 0.9 everywhere cost the
     # Middlebury temple accuracy (centre error 0.11 % -> 0.44 % of the ring radius), hence a retry.
-    match_max_ratio: float = 0.8
-    retry_match_max_ratio: float = 0.9
-    abs_pose_min_num_inliers: int = 15
-    init_min_tri_angle: float = 16.0
-    init_image_ids: tuple[int, int] | None = None
+    match_max_ratio: float = rng(0.0, 1.0, 0.8, lo_open=True)
+    retry_match_max_ratio: float = rng(0.0, 1.0, 0.9, lo_open=True)
+    abs_pose_min_num_inliers: int = rng(1, 10**6, 15, integer=True)
+    init_min_tri_angle: float = rng(0.0, 90.0, 16.0, lo_open=True)
+    init_image_ids: tuple[int, int] | None = vector(2, 1, 2**31 - 1, None, integer=True, optional=True,
+                                                    what="two COLMAP image ids")
     # DSP-SIFT and affine shapes match better across the large viewpoint changes of a turntable.
-    domain_size_pooling: bool = False
-    estimate_affine_shape: bool = False
+    domain_size_pooling: bool = flag(False)
+    estimate_affine_shape: bool = flag(False)
     # A 45 mm lens sees the berry through a ~22 deg field of view: estimating the focal length
     # per image during mapping is ill-conditioned there, and with it free no third photo
     # registered (measured: 2/28). Map with the starting intrinsics fixed; without EXIF,
     # ``refine_focal`` then refines the focal length once on the mapped model.
-    refine_intrinsics_during_mapping: bool = False
-    mapping_attempts: int = 4
+    refine_intrinsics_during_mapping: bool = flag(False)
+    mapping_attempts: int = rng(1, 100, 4, integer=True)
     # Tripod cameras are level to about a degree; a depth-reversed model is tens of degrees off.
-    max_level_residual_deg: float = 5.0
+    max_level_residual_deg: float = rng(0.0, 180.0, 5.0, lo_open=True)
     # After mapping: photogrammetry.intrinsics.refine_focal (focal length, then k only if it
     # pays). Off for EXIF intrinsics. Freeing f and k together (squared loss) drifted f 23 %, k to -2.8.
-    refine_focal: bool = False
+    refine_focal: bool = flag(False)
     # "auto": refine the model under the turntable prior (photogrammetry/turntable.py) when the
     # photos are a turntable session, else keep free cameras; "on": require it; "off": never.
-    turntable: str = "auto"
+    turntable: str = choice(TURNTABLE_MODES, "auto")
 
 
 @dataclass

@@ -74,9 +74,9 @@ def interval(lo, hi, default=dataclasses.MISSING, *, integer=False):
     return _field(Check("interval", lo, hi, integer=integer), default)
 
 
-def vector(n, lo, hi, default=dataclasses.MISSING, *, integer=False, what=""):
+def vector(n, lo, hi, default=dataclasses.MISSING, *, integer=False, what="", optional=False):
     """``n`` numbers in [lo, hi]; ``what`` says how the expected value reads (``[r, g, b] ...``)."""
-    return _field(Check("vector", lo, hi, integer=integer, n=n, what=what), default)
+    return _field(Check("vector", lo, hi, integer=integer, n=n, what=what, optional=optional), default)
 
 
 def flag(default=dataclasses.MISSING, *, only_with=None):

@@ -87,6 +87,20 @@ def test_train_set_and_add_berry_options_share_the_validator():
         load(add_berry.AddBerryOptions, {"sfm": {"seeed": 1}}, None, "build.reconstruct")
     opt = load(add_berry.AddBerryOptions, {"sfm": {"seed": 3}, "resolution": 96}, None, "build.reconstruct")
     assert (opt.sfm.seed, opt.resolution) == (3, 96)
+    # SfmOptions declares its checks too (a ratio above 1 would keep every match; only f, cx, cy(, k)
+    # camera models are imported; two image ids or null)
+    with pytest.raises(InputError, match=r"field 'build.reconstruct.sfm.match_max_ratio': 1.5 is out of range \(0, 1\]"):
+        load(add_berry.AddBerryOptions, {"sfm": {"match_max_ratio": 1.5}}, None, "build.reconstruct")
+    with pytest.raises(InputError, match=r"field 'build.reconstruct.sfm.camera_model': expected one of"):
+        load(add_berry.AddBerryOptions, {"sfm": {"camera_model": "OPENCV"}}, None, "build.reconstruct")
+    with pytest.raises(InputError, match=r"field 'build.reconstruct.sfm.init_image_ids': expected two COLMAP image ids"):
+        load(add_berry.AddBerryOptions, {"sfm": {"init_image_ids": [1]}}, None, "build.reconstruct")
+    assert load(add_berry.AddBerryOptions, {"sfm": {"init_image_ids": [3, 7]}}, None, "x").sfm.init_image_ids == [3, 7]
+    assert load(add_berry.AddBerryOptions, {"sfm": {"init_image_ids": None}}, None, "x").sfm.init_image_ids is None
+    # add_berry itself names where an SfmOptions field is set (it has no add-berry flag)
+    sfm = importlib.import_module("photogrammetry.sfm")
+    with pytest.raises(InputError, match=r"build.reconstruct.sfm.turntable: expected one of \('auto', 'on', 'off'\)"):
+        add_berry.add_berry("photos", "b1", "berries", add_berry.AddBerryOptions(sfm=sfm.SfmOptions(turntable="yes")))
     # the one declared choice of dense methods is dense_surface's (kept out of add_berry's imports)
     assert add_berry.DENSE_METHODS == importlib.import_module("photogrammetry.dense_surface").METHODS
 
@@ -107,8 +121,8 @@ def test_train_reads_the_config_train_section_under_preset_and_set(tmp_path):
 
 def test_every_setting_declares_its_check():
     """A field added without a range or choices would go unchecked: each field of the config and of
-    add_berry's options is declared, a section, or given by its holder (SfmOptions, photogrammetry's
-    tuning knobs, is read but not range-checked)."""
+    add_berry's options (their SfmOptions section included) is declared, a section, or given by
+    its holder."""
     import dataclasses
     import typing
 
@@ -120,7 +134,7 @@ def test_every_setting_declares_its_check():
     def walk(cls, prefix, holder_checks=()):
         hints = typing.get_type_hints(cls)
         for f in dataclasses.fields(cls):
-            if _CHECK in f.metadata or _GIVEN in f.metadata or f.name in holder_checks or prefix + f.name == "sfm":
+            if _CHECK in f.metadata or _GIVEN in f.metadata or f.name in holder_checks:
                 continue
             sub = _section_type(hints[f.name])
             if sub is None:
