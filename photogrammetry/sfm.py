@@ -42,7 +42,8 @@ class SfmOptions:
     num_threads: int = rng(-1, 4096, -1, integer=True)  # -1: all cores
     # Exhaustive CPU matching costs features^2 per pair: 4096 took minutes for 80 photos.
     max_num_features: int = rng(64, 65536, 2048, integer=True)
-    max_image_size: int = rng(64, 16384, 1024, integer=True)  # SIFT runs on photos downscaled to this (keypoints are rescaled)
+    # SIFT runs on photos downscaled to this (keypoints are rescaled)
+    max_image_size: int = rng(64, 16384, 1024, integer=True)
     # A berry fills a fraction of the frame and its achenes are low-contrast: COLMAP's default
     # peak threshold (0.0067) leaves a few hundred features on it, too few across 15-25 deg turns.
     peak_threshold: float = rng(0.0, 1.0, 0.002, lo_open=True)

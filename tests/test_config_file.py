@@ -89,11 +89,13 @@ def test_train_set_and_add_berry_options_share_the_validator():
     assert (opt.sfm.seed, opt.resolution) == (3, 96)
     # SfmOptions declares its checks too (a ratio above 1 would keep every match; only f, cx, cy(, k)
     # camera models are imported; two image ids or null)
-    with pytest.raises(InputError, match=r"field 'build.reconstruct.sfm.match_max_ratio': 1.5 is out of range \(0, 1\]"):
+    with pytest.raises(InputError,
+                       match=r"field 'build.reconstruct.sfm.match_max_ratio': 1.5 is out of range \(0, 1\]"):
         load(add_berry.AddBerryOptions, {"sfm": {"match_max_ratio": 1.5}}, None, "build.reconstruct")
     with pytest.raises(InputError, match=r"field 'build.reconstruct.sfm.camera_model': expected one of"):
         load(add_berry.AddBerryOptions, {"sfm": {"camera_model": "OPENCV"}}, None, "build.reconstruct")
-    with pytest.raises(InputError, match=r"field 'build.reconstruct.sfm.init_image_ids': expected two COLMAP image ids"):
+    with pytest.raises(InputError,
+                       match=r"field 'build.reconstruct.sfm.init_image_ids': expected two COLMAP image ids"):
         load(add_berry.AddBerryOptions, {"sfm": {"init_image_ids": [1]}}, None, "build.reconstruct")
     assert load(add_berry.AddBerryOptions, {"sfm": {"init_image_ids": [3, 7]}}, None, "x").sfm.init_image_ids == [3, 7]
     assert load(add_berry.AddBerryOptions, {"sfm": {"init_image_ids": None}}, None, "x").sfm.init_image_ids is None
