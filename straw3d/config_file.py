@@ -248,8 +248,15 @@ def _read(cls, d, source, prefix):
     for key, value in d.items():
         f, sub = fields[key], _section_type(hints[key])
         c = f.metadata.get(_CHECK)
-        if sub is not None and value is not None and not dataclasses.is_dataclass(value):
+        if sub is not None and value is None:
+            # ``render:`` left empty in YAML (null): a section with defaults reads as its defaults,
+            # as it did before one reader; an optional section stays unset.
+            kwargs[key] = (None if f.default_factory is dataclasses.MISSING
+                           else _read(sub, {}, source, _dotted(prefix, key)))
+        elif sub is not None and not dataclasses.is_dataclass(value):
             kwargs[key] = _read(sub, value, source, _dotted(prefix, key))
+        elif c is not None and c.kind == "folder" and c.optional and value == "":
+            kwargs[key] = None  # an optional folder left empty is not set (not the working directory)
         elif c is not None and c.kind == "folder" and isinstance(value, (str, Path)) and value != "":
             kwargs[key] = Path(os.path.expanduser(str(value)))
         else:

@@ -147,3 +147,32 @@ def test_every_setting_declares_its_check():
     walk(Straw3DConfig, "")
     walk(add_berry.AddBerryOptions, "")
     assert not undeclared, undeclared
+
+
+def test_empty_yaml_sections_read_as_their_defaults(tmp_path):
+    """``render:`` or ``card:`` left empty in YAML is null: the section's defaults, as before one
+    reader (not a None that fails later with a traceback); ``seed:`` empty is the default seed; an
+    empty optional folder is unset; ``train --config`` reads its section without the build's folders."""
+    from straw3d.pipeline.config import Straw3DConfig
+    from straw3d.train.presets import model_config
+
+    build = {"berries": str(tmp_path), "out": str(tmp_path / "o")}
+    cfg = Straw3DConfig.from_dict({"seed": None, "render": None, "train": None,
+                                   "build": {**build, "card": None, "photos": ""}}, source="c.yaml")
+    assert (cfg.seed, cfg.render.n_views, cfg.build.card.contact_sheets, cfg.build.photos) == (0, 84, 4, None)
+    assert cfg.train.preset == "paper" and cfg.build.to_dict()["render"] == cfg.render.to_dict()
+    empty = Straw3DConfig.from_dict({"render": {"camera": None, "theta": None, "lighting": None, "scene": None},
+                                     "build": build}, source="c.yaml")
+    assert empty.render.to_dict() == Straw3DConfig.from_dict({"build": build}).render.to_dict()
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump({"build": {**build, "photos": str(tmp_path / "not-here")},
+                                    "train": {"preset": "cpu-small", "theta": {"epochs": 3}}}))
+    with pytest.raises(InputError, match=r"field 'build.photos'"):
+        Straw3DConfig.from_yaml(path)  # a build needs its photos folder ...
+    section = Straw3DConfig.train_section(path)  # ... training from the same file does not
+    assert (section.preset, section.theta) == ("cpu-small", {"epochs": 3})
+    path.write_text("sed: 1\n")
+    with pytest.raises(InputError, match=r"field 'sed': unknown section"):
+        Straw3DConfig.train_section(path)
+    with pytest.raises(InputError, match=r"--preset: unknown preset 'nope'"):
+        model_config("keypoints", "nope")

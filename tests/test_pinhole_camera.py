@@ -71,3 +71,15 @@ def test_blender_by_hand_and_back():
     for a, b in zip((back.K, back.R, back.t), (c.K, c.R, c.t)):
         np.testing.assert_allclose(a, b, atol=1e-12)
     assert (back.width, back.height, back.name) == (64, 48, "photo_000.jpg")
+
+
+def test_pinhole_camera_owns_read_only_arrays():
+    """Frozen means frozen: the camera copies K, R, t (editing the caller's array later does not move
+    it) and refuses in-place edits (a moved camera is a new one)."""
+    K = np.array([[100.0, 0, 50], [0, 100.0, 40], [0, 0, 1]])
+    cam = PinholeCamera(K=K, R=np.eye(3), t=np.zeros(3), width=100, height=80)
+    K[0, 0] = 5.0
+    assert cam.K[0, 0] == 100.0
+    with pytest.raises(ValueError):
+        cam.K[0, 0] = 7.0
+    assert cam.crop(0.0, 0.0, 50.0, 25).K[0, 0] == pytest.approx(50.0)

@@ -163,7 +163,7 @@ def test_on_the_theta_grid_no_camera_sees_the_top_through_its_stem(tmp_path):
     stem = sc.peduncle(RENDER_TEST_SEED, asset.id, asset.top, cfg).mesh
     assert ((stem.vertices - asset.top) @ axis).min() > -1e-12  # the stem is above the top's plane
     for view in plan_views(asset, cfg, RENDER_TEST_SEED, vertices=v):
-        c = -view.R_obj2cam.T @ view.t_obj2cam
+        c = view.camera.centre
         assert (c - asset.top) @ axis < 0, view.view_index  # the camera below it
         d = asset.top - c
         dist = np.linalg.norm(d)  # the ray goes on past the top, into the stem's far wall: hits beyond

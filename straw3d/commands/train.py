@@ -42,7 +42,7 @@ def preset_and_overrides(args) -> tuple[str, dict]:
     if getattr(args, "config", None):
         from straw3d.pipeline.config import Straw3DConfig
 
-        section = Straw3DConfig.from_yaml(args.config).train
+        section = Straw3DConfig.train_section(args.config)
         preset, overrides = preset or section.preset, {**getattr(section, args.kind), **overrides}
     return preset or "paper", overrides
 

@@ -80,9 +80,12 @@ class PinholeCamera:
 
     def __post_init__(self):
         set_ = object.__setattr__  # frozen: normalise once, here
-        set_(self, "K", np.asarray(self.K, dtype=float).reshape(3, 3))
-        set_(self, "R", np.asarray(self.R, dtype=float).reshape(3, 3))
-        set_(self, "t", np.asarray(self.t, dtype=float).reshape(3))
+        # Own read-only copies: a camera that moves is a new camera, never an edited array shared
+        # with whoever built this one (or with a crop of it).
+        for name, shape in (("K", (3, 3)), ("R", (3, 3)), ("t", (3,))):
+            a = np.array(getattr(self, name), dtype=float).reshape(shape)
+            a.setflags(write=False)
+            set_(self, name, a)
         set_(self, "width", int(self.width))
         set_(self, "height", int(self.height))
         if self.name is not None:

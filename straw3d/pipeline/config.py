@@ -38,7 +38,8 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-from straw3d.config_file import choice, flag, folder, given, load, mapping, read_config_file, rng, section, text
+from straw3d.config_file import (choice, flag, folder, given, load, mapping, read_config_file, reject_unknown, rng,
+                                 section, text)
 from straw3d.errors import InputError
 from straw3d.render.config import RenderConfig
 from straw3d.train.presets import TrainConfig
@@ -135,6 +136,8 @@ class Straw3DConfig:
     @classmethod
     def from_dict(cls, doc: dict, source=None, **overrides) -> Straw3DConfig:
         doc = dict(doc)
+        if "seed" in doc and doc["seed"] is None:
+            del doc["seed"]  # ``seed:`` left empty: the default, as before one reader
         if overrides.get("seed") is not None:
             doc["seed"] = overrides["seed"]
         build = {k: v for k, v in overrides.items() if k != "seed" and v is not None}
@@ -148,6 +151,15 @@ class Straw3DConfig:
         if cfg.build is not None:
             cfg.build.seed, cfg.build.render, cfg.build.source = cfg.seed, cfg.render, cfg.source
         return cfg
+
+    @classmethod
+    def train_section(cls, path) -> TrainConfig:
+        """Only the ``train:`` section of the config file ``path``, checked (top-level keys too):
+        what ``straw3d train --config`` needs, so training does not ask for the build's folders
+        (``build.photos`` must exist for a build, not on the machine that trains)."""
+        doc = read_config_file(path, "a mapping with 'seed:', 'render:' and 'build:' sections", empty_ok=True)
+        reject_unknown(doc, {f.name for f in dataclasses.fields(cls)} - {"source"}, path, kind="section")
+        return load(TrainConfig, doc.get("train"), path, "train")
 
     def build_config(self) -> BuildConfig:
         """The ``build:`` section (required for a build: the berries and the dataset folder)."""

@@ -26,6 +26,7 @@ import dataclasses
 from dataclasses import dataclass
 
 from straw3d.config_file import choice, flag, load, overrides, rng, text
+from straw3d.errors import InputError
 
 KINDS = ("keypoints", "theta", "baseline")
 DEVICES = ("auto", "cpu", "cuda")  # where torch runs: auto is the GPU when torch sees one
