@@ -58,6 +58,7 @@ from straw3d.berries.asset import RIPENESS, load_berry, validate_id, write_berry
 from straw3d.berries.frame import BERRY_SIZE_RANGE_M
 from straw3d.config_file import choice, flag, rng, section, text, validate
 from straw3d.errors import BerryError, InputError, Straw3DError
+from straw3d.seeds import SEED_RANGE
 
 log = logging.getLogger(__name__)
 
@@ -76,7 +77,7 @@ class AddBerryOptions:
 
     background: str = choice(ADD_BERRY_BACKGROUNDS, "auto")  # photogrammetry.masks.ADD_BERRY_BACKGROUNDS
     scale: str | None = text(None, optional=True)  # see photogrammetry.scale.parse_scale
-    seed: int = rng(0, 2**63 - 1, 0, integer=True)
+    seed: int = rng(*SEED_RANGE, 0, integer=True)
     resolution: int = rng(8, 4096, 128, integer=True)  # visual hull voxels along the longest side
     refine: bool = flag(True)  # photo-consistency refinement of the hull
     dense_method: str = choice(DENSE_METHODS, "auto")

@@ -39,7 +39,7 @@ def _camera_from_dict(d, path: Path, i: int) -> Camera:
             raise ValueError("no name")
         cam = Camera.from_dict(d)
     except (KeyError, TypeError, ValueError) as e:
-        raise InputError(path, f"camera {i} is malformed ({e!r}); expected name, width, height, K 3x3, "
+        raise InputError(path, f"camera {i} is malformed ({e}); expected name, width, height, K 3x3, "
                          f"R 3x3, t 3", field=f"cameras[{i}]") from None
     if not (np.all(np.isfinite(cam.K)) and np.all(np.isfinite(cam.R)) and np.all(np.isfinite(cam.t))):
         raise InputError(path, "non-finite K, R or t", field=f"cameras[{i}]")

@@ -24,6 +24,7 @@ from photogrammetry.cameras import Camera
 from photogrammetry.photos import PhotoSet
 from straw3d.config_file import choice, flag, rng, vector
 from straw3d.errors import BerryError, InputError
+from straw3d.seeds import SEED_RANGE
 
 log = logging.getLogger(__name__)
 
@@ -38,7 +39,7 @@ UNDISTORT_MIN_SHIFT_PX = 0.1
 
 @dataclass
 class SfmOptions:
-    seed: int = rng(0, 2**63 - 1, 0, integer=True)
+    seed: int = rng(*SEED_RANGE, 0, integer=True)
     num_threads: int = rng(-1, 4096, -1, integer=True)  # -1: all cores
     # Exhaustive CPU matching costs features^2 per pair: 4096 took minutes for 80 photos.
     max_num_features: int = rng(64, 65536, 2048, integer=True)

@@ -10,6 +10,9 @@ import hashlib
 
 import numpy as np
 
+# What a recorded seed may be (every config and option that takes one declares this range).
+SEED_RANGE = (0, 2**63 - 1)
+
 
 def derive_seed(base: int, *keys) -> int:
     h = hashlib.sha256(str(int(base)).encode())

@@ -42,10 +42,10 @@ from straw3d.config_file import (choice, flag, folder, given, load, mapping, rea
                                  section, text)
 from straw3d.errors import InputError
 from straw3d.render.config import RenderConfig
+from straw3d.seeds import SEED_RANGE
 from straw3d.train.presets import TrainConfig
 
 EXECUTORS = ("local", "ray")
-SEEDS = (0, 2**63 - 1)
 
 
 @dataclass
@@ -53,7 +53,7 @@ class SyntheticConfig:
     """``n`` procedural berries generated with ``seed`` (straw3d.berries.synth.synth_berries)."""
 
     n: int = rng(1, 100000, 127, integer=True)
-    seed: int = rng(*SEEDS, 0, integer=True)
+    seed: int = rng(*SEED_RANGE, 0, integer=True)
     faces: int = rng(300, 200000, 4000, integer=True)
     texture_px: int = rng(64, 8192, 512, integer=True)
     # straw3d.berries.synth generator version (2: families, stages, pits, subsurface)
@@ -120,7 +120,7 @@ class Straw3DConfig:
     """A Straw3D config file: one dataset and the models trained on it, read once, every field
     checked by straw3d.config_file.validate."""
 
-    seed: int = rng(*SEEDS, 0, integer=True)  # the dataset seed every per-view seed is derived from
+    seed: int = rng(*SEED_RANGE, 0, integer=True)  # the dataset seed every per-view seed is derived from
     render: RenderConfig = section(RenderConfig)
     build: BuildConfig | None = section(optional=True)
     train: TrainConfig = section(TrainConfig)
