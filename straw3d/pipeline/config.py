@@ -25,7 +25,8 @@ models are trained::
                                 #   the preset's, checked as `straw3d train --set` checks them
 
 Every field declares its range or choices (straw3d.config_file); the whole file is checked
-before anything runs, and an error names the file and the dotted field (``render.samples``).
+before anything runs (``build.reconstruct``'s keys: when the reconstruct job reads them), and an
+error names the file and the dotted field (``render.samples``).
 The seed is read once, at the top; the build is given it (``BuildConfig.seed``).
 
 Relative paths are resolved against the directory the command runs in (the repository root for
@@ -46,6 +47,7 @@ from straw3d.seeds import SEED_RANGE
 from straw3d.train.presets import TrainConfig
 
 EXECUTORS = ("local", "ray")
+_EXPECTED = "a mapping with 'seed:', 'render:' and 'build:' sections"  # what a config file holds, for messages
 
 
 @dataclass
@@ -130,8 +132,7 @@ class Straw3DConfig:
     def from_yaml(cls, path, **overrides) -> Straw3DConfig:
         """Read a config file; ``overrides`` (non-None values) replace ``seed`` or ``build:`` fields."""
         path = Path(path)
-        doc = read_config_file(path, "a mapping with 'seed:', 'render:' and 'build:' sections", empty_ok=True)
-        return cls.from_dict(doc, source=path, **overrides)
+        return cls.from_dict(read_config_file(path, _EXPECTED, empty_ok=True), source=path, **overrides)
 
     @classmethod
     def from_dict(cls, doc: dict, source=None, **overrides) -> Straw3DConfig:
@@ -157,7 +158,7 @@ class Straw3DConfig:
         """Only the ``train:`` section of the config file ``path``, checked (top-level keys too):
         what ``straw3d train --config`` needs, so training does not ask for the build's folders
         (``build.photos`` must exist for a build, not on the machine that trains)."""
-        doc = read_config_file(path, "a mapping with 'seed:', 'render:' and 'build:' sections", empty_ok=True)
+        doc = read_config_file(path, _EXPECTED, empty_ok=True)
         reject_unknown(doc, {f.name for f in dataclasses.fields(cls)} - {"source"}, path, kind="section")
         return load(TrainConfig, doc.get("train"), path, "train")
 

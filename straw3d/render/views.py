@@ -150,7 +150,6 @@ def render_views(rmesh: RenderMesh, views: list[ViewSpec], config: RenderConfig,
             if surface.get("subsurface"):
                 material["subsurface"] = surface["subsurface"]
         progress_path = tmp / "progress.json"
-        occluders = [[o.to_job() for o in vs.occluders] for vs in scene.views] if scene is not None else None
         job = RenderJob(
             mesh_npz=str(tmp / "mesh.npz"),
             texture=str(texture),
@@ -171,7 +170,8 @@ def render_views(rmesh: RenderMesh, views: list[ViewSpec], config: RenderConfig,
             holdout_faces=[int(i) for i in (holdout_faces if holdout_faces is not None else [])],
             probe_points=[list(map(float, p)) for p in probe_points] if probe_points is not None else [],
             views=[RenderView(view_index=v.view_index, seed=v.seed, camera=v.camera, lighting=v.lighting,
-                              occluders=occluders[i] if occluders else []) for i, v in enumerate(views)],
+                              occluders=[o.to_job() for o in scene.views[i].occluders] if scene is not None else [])
+                   for i, v in enumerate(views)],
             scene=_scene_job(scene, tmp, config) if scene is not None else None,
         )
         poll = None

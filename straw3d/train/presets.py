@@ -139,7 +139,6 @@ class TrainConfig:
     baseline: dict = overrides(RegressorConfig)
 
 
-
 def model_config(kind: str, preset: str = "paper", overrides: dict | None = None, source=None,
                  prefix: str = "--set"):
     """The validated KeypointConfig / RegressorConfig of ``kind`` under ``preset`` with ``overrides``."""
