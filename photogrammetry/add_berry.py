@@ -253,7 +253,8 @@ def _work_folder(run: _Run):
     finally:
         if not run.keep:
             shutil.rmtree(run.work, ignore_errors=True)
-    log.info("berry %s: work folder kept in %s", run.berry_id, run.work)
+    if run.keep:  # a temporary work folder is gone by now
+        log.info("berry %s: work folder kept in %s", run.berry_id, run.work)
 
 
 def add_berry(photos_dir, berry_id: str, berries_dir, options: AddBerryOptions | None = None) -> dict:
