@@ -117,7 +117,7 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    run = RunFile("add_berry", threads=args.threads)
+    run = RunFile("add_berry", threads=args.threads, parameters=vars(args))
     figures = {"temple": _temple(args, out), "rig": _rig(args, out)}
     print("\n== add_berry_bench ==")
     for name, f in figures.items():

@@ -142,7 +142,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     w, h = (int(x) for x in args.size.split("x"))
     elev = tuple(float(x) for x in args.elevations.split(","))
-    rf = RunFile("backgrounds", threads=args.threads)
+    rf = RunFile("backgrounds", threads=args.threads, parameters=vars(args))
     figures = {"views": args.views, "size": [w, h], "elevations_deg": list(elev), "samples": args.samples,
                "seed": args.seed, "kinds": {}}
     with tempfile.TemporaryDirectory(prefix="straw3d-bg-bench-") as tmp:

@@ -109,7 +109,7 @@ def main(argv=None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    run = RunFile("capture_kinds", threads=args.threads)
+    run = RunFile("capture_kinds", threads=args.threads, parameters=vars(args))
     figures = {"views": args.views, "size": "640x480"}
     for kind in KINDS:
         given = getattr(args, kind)

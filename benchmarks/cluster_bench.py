@@ -104,7 +104,7 @@ def main(argv=None) -> int:
 
     from straw3d.config_file import read_config_file
 
-    rf = RunFile("cluster", threads=args.node_cpus)
+    rf = RunFile("cluster", threads=args.node_cpus, parameters=vars(args))
     doc = read_config_file(REPO / "configs" / "straw3d.yaml", "the default config")
     render = dict(doc["render"], device="cpu")
     n_theta, n_phi = (int(x) for x in args.grid.split("x"))

@@ -109,7 +109,7 @@ def main(argv=None) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    run = RunFile("intrinsics", threads=1)
+    run = RunFile("intrinsics", threads=1, parameters=vars(args))
     rig = Path(args.rig_photos) if args.rig_photos else out / "rig30"
     if not args.rig_photos and not (rig / "ground_truth").is_dir():
         from photogrammetry.capture import capture

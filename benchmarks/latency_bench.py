@@ -36,7 +36,7 @@ def main() -> int:
     args = p.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
-    runfile = RunFile("latency", threads=torch.get_num_threads())
+    runfile = RunFile("latency", threads=torch.get_num_threads(), parameters=vars(args))
     rows = []
     print(f"machine: {platform.machine()}, {torch.get_num_threads()} torch threads, torch {torch.__version__}, "
           f"GPU: {torch.cuda.get_device_name() if torch.cuda.is_available() else 'none'}")

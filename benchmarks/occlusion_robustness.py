@@ -141,7 +141,7 @@ def main(argv=None) -> int:
     from straw3d.train.trainer import train
 
     torch.set_num_threads(args.threads)
-    rf = RunFile("occlusion-robustness", threads=args.threads, command=" ".join(["occlusion_robustness.py", *sys.argv[1:]]))
+    rf = RunFile("occlusion-robustness", threads=args.threads, parameters=vars(args))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()

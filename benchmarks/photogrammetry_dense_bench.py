@@ -40,7 +40,7 @@ def main() -> None:
     ap.add_argument("--faces", type=int, default=20000)
     ap.add_argument("--texture", type=int, default=1024)
     a = ap.parse_args()
-    runfile = RunFile("photogrammetry_dense")
+    runfile = RunFile("photogrammetry_dense", parameters=vars(a))
     w, h = (int(x) for x in a.size.split("x"))
     true = trimesh.load(YCB, force="mesh", process=False)
     length = berry_length(true)

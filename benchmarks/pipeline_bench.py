@@ -69,7 +69,7 @@ def main(argv=None) -> int:
     ap.add_argument("--keep", type=Path, help="keep the datasets here (wW-rR/)")
     ap.add_argument("--json", type=Path, help="also write the results here")
     args = ap.parse_args(argv)
-    runfile = RunFile("pipeline")
+    runfile = RunFile("pipeline", parameters=vars(args))
 
     import yaml
 

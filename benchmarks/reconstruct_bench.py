@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--json", help="also write the figures here")
     args = ap.parse_args(argv)
-    runfile = RunFile("reconstruct")
+    runfile = RunFile("reconstruct", parameters=vars(args))
 
     import logging
 

@@ -135,7 +135,7 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--json", help="write the figures here too")
     args = ap.parse_args(argv)
-    runfile = RunFile("render")
+    runfile = RunFile("render", parameters=vars(args))
 
     from straw3d.berries.asset import load_berry
 

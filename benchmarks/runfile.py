@@ -4,13 +4,15 @@
 ``commit`` at the start (and whether tracked files had uncommitted changes), ``uptime`` (the
 ``uptime`` line at the start and at the end: the load; ``loadavg`` the same as numbers),
 ``cpu_model``, ``cpus``, ``threads`` (what the benchmark
-ran with), versions, and ``figures`` (whatever the benchmark measured, unrounded). BENCHMARKS.md
+ran with), versions, ``parameters`` (every setting that shapes the figures, defaults included:
+a script's parsed arguments, a shell benchmark's variables) and ``figures`` (whatever the
+benchmark measured, unrounded). ``command`` is the whole command line as run. BENCHMARKS.md
 quotes only figures found in such a file and names it.
 
 From Python::
 
     from runfile import RunFile            # benchmarks/ is on sys.path when a script in it runs
-    rf = RunFile("pipeline", threads=2)    # records the start (uptime, time)
+    rf = RunFile("pipeline", threads=2, parameters=vars(args))  # records the start (uptime, time)
     ...
     path = rf.write({"views_per_s": ...})  # records the end and writes the file
 
@@ -18,7 +20,8 @@ From a shell script (train_bench.sh)::
 
     START=$(python benchmarks/runfile.py start)
     ...
-    python benchmarks/runfile.py write train --start "$START" --figures FIGURES.json --command "..."
+    python benchmarks/runfile.py write train --start "$START" --figures FIGURES.json --command "..." \
+        --parameters PARAMETERS.json
 
 ``interleaved(names, rounds)`` gives the order A B A B ... of a comparison measured in one run.
 """
@@ -94,15 +97,21 @@ def interleaved(names, rounds: int) -> list:
     return [n for _ in range(int(rounds)) for n in names]
 
 
+def full_command() -> str:
+    """This process's command line, the script named as run (``benchmarks/x.py --a 1``)."""
+    return " ".join([sys.argv[0], *sys.argv[1:]])
+
+
 def write_run(bench: str, figures: dict, start: dict | None = None, command: str | None = None,
-              threads=None, out_dir: Path = RUNS_DIR) -> Path:
+              threads=None, out_dir: Path = RUNS_DIR, parameters: dict | None = None) -> Path:
     """Write one run file and return its path (written under a temporary name, then renamed)."""
     end = moment()
     start = start or end
-    doc = {"bench": bench, "command": command or " ".join([Path(sys.argv[0]).name, *sys.argv[1:]]),
+    doc = {"bench": bench, "command": command or full_command(),
            "date_utc": start["date_utc"], "end_utc": end["date_utc"], "commit": start.get("commit") or commit(),
            "uptime": {"start": start["uptime"], "end": end["uptime"]},
-           "loadavg": {"start": start["loadavg"], "end": end["loadavg"]}, **machine(threads), "figures": figures}
+           "loadavg": {"start": start["loadavg"], "end": end["loadavg"]}, **machine(threads),
+           "parameters": parameters, "figures": figures}
     out_dir.mkdir(parents=True, exist_ok=True)
     stamp = start["date_utc"].replace("-", "").replace(":", "")
     path = out_dir / f"{bench}-{stamp}.json"
@@ -128,13 +137,15 @@ def _jsonable(x):
 class RunFile:
     """The start of a benchmark run (time, load); :meth:`write` adds the figures and the end."""
 
-    def __init__(self, bench: str, threads=None, command: str | None = None):
+    def __init__(self, bench: str, threads=None, command: str | None = None, parameters: dict | None = None):
         self.bench, self.threads, self.command = bench, threads, command
+        self.parameters = dict(parameters) if parameters is not None else None
         self.start = moment(with_commit=True)
 
     def write(self, figures: dict, **kw) -> Path:
         return write_run(self.bench, figures, start=self.start, command=self.command,
-                         threads=kw.pop("threads", self.threads), **kw)
+                         threads=kw.pop("threads", self.threads),
+                         parameters=kw.pop("parameters", self.parameters), **kw)
 
 
 def main(argv=None) -> int:
@@ -147,13 +158,14 @@ def main(argv=None) -> int:
     w.add_argument("--start", help="the JSON printed by `start`")
     w.add_argument("--command", help="the command that was run")
     w.add_argument("--threads", type=int)
+    w.add_argument("--parameters", help="JSON file with every setting that shapes the figures")
     a = ap.parse_args(argv)
     if a.what == "start":
         print(json.dumps(moment(with_commit=True)))
         return 0
     figures = json.loads(Path(a.figures).read_text())
     write_run(a.bench, figures, start=json.loads(a.start) if a.start else None, command=a.command,
-              threads=a.threads)
+              threads=a.threads, parameters=json.loads(Path(a.parameters).read_text()) if a.parameters else None)
     return 0
 
 

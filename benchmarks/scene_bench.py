@@ -39,7 +39,7 @@ def main(argv=None) -> int:
     ap.add_argument("--rounds", type=int, default=2)
     ap.add_argument("--threads", type=int, default=2)
     args = ap.parse_args(argv)
-    rf = RunFile("scene", threads=args.threads)
+    rf = RunFile("scene", threads=args.threads, parameters=vars(args))
 
     from straw3d.berries.asset import load_berry
     from straw3d.berries.import_mesh import import_mesh

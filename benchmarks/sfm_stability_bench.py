@@ -74,7 +74,7 @@ def main(argv=None) -> int:
     ap.add_argument("--work", default=None, help="keep captures and models here")
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.WARNING)
-    rf = RunFile("sfm_stability", threads=a.threads)
+    rf = RunFile("sfm_stability", threads=a.threads, parameters=vars(a))
     work = Path(a.work or tempfile.mkdtemp(prefix="straw3d-sfm-stab-"))
     rig_rows, temple_rows = [], []
     for seed in a.seeds:

@@ -123,8 +123,17 @@ echo "training and evaluation: $((t2 - t1)) s"
 echo "{\"dataset_s\": $((t1 - t0)), \"train_and_evaluate_s\": $((t2 - t1)), \"total_s\": $(( $(date +%s) - t0 ))}" \
   > "$OUT/timings.json"
 "$PY" benchmarks/train_figures.py "$OUT" > "$OUT/figures.json"
+# Every variable that shapes the figures, defaults included, so that the run file says what ran.
+PARAMS=(MODE SEEDS DATA_SEED SPLIT_BY N_BERRIES FOLDS RUN_FOLDS THETA_NUM N_PHI SAMPLES PRESET DEVICE THREADS DATASET)
+ASSIGN=(); for k in "${PARAMS[@]}"; do ASSIGN+=("$k=${!k:-}"); done
+"$PY" -c 'import json, sys
+p = dict(a.split("=", 1) for a in sys.argv[2:])
+p["KP_SET"], p["REG_SET"] = p.pop("KP_SET").split(), p.pop("REG_SET").split()
+open(sys.argv[1], "w").write(json.dumps(p, indent=1))' "$OUT/parameters.json" "${ASSIGN[@]}" \
+  "KP_SET=${KP_SET[*]}" "REG_SET=${REG_SET[*]}"
 "$PY" benchmarks/runfile.py write "train-$MODE" --figures "$OUT/figures.json" --start "$START" \
-  --threads "${THREADS:-0}" --command "MODE=$MODE SEEDS='$SEEDS' SPLIT_BY=$SPLIT_BY DATASET=${DATASET:-} benchmarks/train_bench.sh"
+  --threads "${THREADS:-0}" --parameters "$OUT/parameters.json" \
+  --command "$(printf '%q ' "${ASSIGN[@]}")benchmarks/train_bench.sh"
 echo "total: $(( $(date +%s) - t0 )) s"
 for R in "${REPORTS[@]}"; do echo "==== $R/report.md ===="; cat "$R/report.md"; done
 for P in "$OUT"/pooled-*/pooled.md; do [[ -f "$P" ]] && cat "$P"; done

@@ -105,7 +105,7 @@ def main(argv=None) -> int:
 
     if args.threads:
         torch.set_num_threads(args.threads)
-    runfile = RunFile("train_choices", threads=torch.get_num_threads())
+    runfile = RunFile("train_choices", threads=torch.get_num_threads(), parameters=vars(args))
     out = Path(args.out)
     shutil.rmtree(out, ignore_errors=True)
     out.mkdir(parents=True)

@@ -128,6 +128,7 @@ def main(job_path: str, result_path: str) -> None:
     berry = sc.mesh_object("berry", arrays["vertices"], arrays["faces"], arrays["uv"])
     mat = job.material
     berry.data.materials.append(sc.texture_material("fruit", job.texture, mat["kind"], mat["roughness"],
+                                                    specular=mat.get("specular", 0.5),
                                                     normal_map=mat.get("normal_map"),
                                                     normal_strength=mat.get("normal_strength", 1.0),
                                                     subsurface=mat.get("subsurface")))

@@ -14,6 +14,7 @@ import numpy as np
 
 from photogrammetry import mesh_metrics
 from photogrammetry.cameras import Camera
+from straw3d.geometry.rotations import relative_rotation_angle_deg
 
 
 @dataclass
@@ -48,9 +49,9 @@ def umeyama(src, dst, with_scale: bool = True) -> Similarity:
 
 
 def rotation_angle_deg(Ra, Rb) -> float:
-    """Angle of the rotation Ra Rb^T, degrees."""
-    c = (np.trace(np.asarray(Ra) @ np.asarray(Rb).T) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(c, -1.0, 1.0))))
+    """Angle of the rotation Ra Rb^T, degrees (axis-angle via atan2:
+    :func:`straw3d.geometry.rotations.relative_rotation_angle_deg`)."""
+    return float(relative_rotation_angle_deg(Ra, Rb))
 
 
 def compare_cameras(estimated: list[Camera], truth: list[Camera]) -> dict:

@@ -5,6 +5,7 @@ Output (built in a temporary folder, renamed into place when complete)::
     PHOTOS_DIR/photo_000.jpg ...         JPEG, EXIF focal length (FocalLength, 35 mm equivalent,
                                          FocalPlaneXResolution), Make/Model
     PHOTOS_DIR/ground_truth/cameras.json K, R, t per photo (OpenCV, world = the mesh's frame, metres)
+                                         and "distortion": the lens (below)
     PHOTOS_DIR/ground_truth/capture.json the plan, the seed, the turntable log, picks, lighting
     PHOTOS_DIR/ground_truth/mesh/...     the true mesh with its material and texture
     PHOTOS_DIR/ground_truth/board.png    with ``board=``: the printed ChArUco board (capture.json's
@@ -25,6 +26,19 @@ compare masks against; sheet captures are unchanged.
 Optionally
 (``board=``, off by default) a ChArUco calibration board lies on the turntable under the fruit and
 turns with it; the picks then stand on it.
+
+The lens (``distortion=``, off by default): OpenCV's radial/tangential distortion ``(k1, k2, p1,
+p2)`` about the principal point (:mod:`photogrammetry.rig`, "lens distortion"; COLMAP's
+SIMPLE_RADIAL ``k`` is ``k1``). Each view is rendered as a pinhole image a few pixels larger
+(:func:`photogrammetry.rig.render_camera`: same pose and focal length) and resampled (cubic spline,
+premultiplied alpha) so that photo pixel (u, v) shows the point whose *distorted* projection is (u,
+v) (:func:`photogrammetry.rig.distortion_maps`, an exact inverse by Newton's method); sensor noise
+and JPEG come after, as in a camera. ``cameras.json`` then holds the pinhole cameras (K, R, t) and
+``"distortion": {"model": "OPENCV", "k1", "k2", "p1", "p2"}`` (zeros without a lens, the key absent
+in captures made before it: :func:`load_true_distortion`); true silhouettes are rasterised through
+it. A distorted capture's pixels are not those of its pinhole cameras: undistort the photos (or
+project with :func:`photogrammetry.rig.project_distorted`) before comparing them with
+``cameras.json``.
 """
 
 from __future__ import annotations
@@ -114,11 +128,12 @@ def plan_scene(kind: str, picks: list[dict], seed: int) -> dict:
     return spec
 
 
-def true_silhouette(cam, vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """uint8 mask (255 = mesh) of the mesh seen by ``cam``: every triangle rasterised with pixel
-    centres at integer coordinates (nothing occludes the berry in the rig's scenes but its own
-    picks, which a berry mask excludes anyway)."""
-    uv, z = cam.project(np.asarray(vertices, float))
+def true_silhouette(cam, vertices: np.ndarray, faces: np.ndarray, distortion=None) -> np.ndarray:
+    """uint8 mask (255 = mesh) of the mesh seen by ``cam`` (through the lens ``distortion``, OpenCV
+    k1, k2, p1, p2; its vertices distorted, its triangles kept straight: sub-pixel at the rig's
+    triangle sizes): every triangle rasterised with pixel centres at integer coordinates (nothing
+    occludes the berry in the rig's scenes but its own picks, which a berry mask excludes anyway)."""
+    uv, z = rigmod.project_distorted(cam, np.asarray(vertices, float), distortion)
     out = np.zeros((cam.height, cam.width), np.uint8)
     front = (z[faces] > 0).all(axis=1)
     for tri in np.round(uv[faces[front]] * 16).astype(np.int32):
@@ -133,6 +148,7 @@ def load_true_silhouettes(photos_dir) -> dict:
 
     gt = Path(photos_dir) / "ground_truth"
     cams = load_cameras_json(gt / "cameras.json")
+    lens = load_true_distortion(photos_dir)
     out, mesh = {}, None
     for c in cams:
         f = gt / "silhouettes" / (c.name + ".png")
@@ -143,8 +159,50 @@ def load_true_silhouettes(photos_dir) -> dict:
             import json
 
             mesh = load_render_mesh(gt / json.loads((gt / "capture.json").read_text())["mesh"])
-        out[c.name] = true_silhouette(c, mesh.vertices, mesh.faces) > 127
+        out[c.name] = true_silhouette(c, mesh.vertices, mesh.faces, lens) > 127
     return out
+
+
+def distortion_record(coeffs) -> dict:
+    """How ``cameras.json`` and ``capture.json`` record the lens: OpenCV's distCoeffs by name."""
+    c = rigmod.check_distortion(coeffs)
+    return {"model": "OPENCV", **dict(zip(rigmod.DISTORTION_KEYS, c))}
+
+
+def load_true_distortion(photos_dir) -> tuple[float, float, float, float]:
+    """The rig's lens, ``(k1, k2, p1, p2)`` (OpenCV), from ``ground_truth/cameras.json``; captures
+    written before the rig had a lens have no ``distortion`` key: zeros."""
+    import json
+
+    doc = json.loads((Path(photos_dir) / "ground_truth" / "cameras.json").read_text())
+    d = doc.get("distortion")
+    if d is None:
+        return rigmod.NO_DISTORTION
+    if d.get("model") != "OPENCV":
+        raise InputError(Path(photos_dir) / "ground_truth" / "cameras.json",
+                         f"distortion model {d.get('model')!r}: expected 'OPENCV'", field="distortion")
+    return rigmod.check_distortion([d[k] for k in rigmod.DISTORTION_KEYS])
+
+
+def distort_render(rgba: np.ndarray, cam, render_cam, coeffs, maps=None) -> np.ndarray:
+    """A pinhole render of ``render_cam`` (RGBA uint8, straight alpha) -> ``cam``'s photo through
+    the lens ``coeffs`` (``maps``: :func:`photogrammetry.rig.distortion_maps`, computed if not
+    given). Cubic spline interpolation at the maps' exact positions (``scipy.ndimage``): a dot lands
+    within ~0.002 px of its distorted projection, where ``cv2.remap``, which rounds positions to
+    1/32 px, is off by up to 0.06 px (bicubic) or 0.014 px (Lanczos); on premultiplied colour, so the
+    transparent film's colour does not bleed into the berry's outline."""
+    from scipy import ndimage
+
+    mx, my = maps if maps is not None else rigmod.distortion_maps(cam, render_cam, coeffs)
+    a = rgba[..., 3:4].astype(np.float64) / 255.0
+    pre = np.concatenate([rgba[..., :3].astype(np.float64) * a, a * 255.0], axis=2)
+    coords = np.stack([my, mx])
+    out = np.stack([ndimage.map_coordinates(pre[..., i], coords, order=3, mode="nearest") for i in range(4)],
+                   axis=2)
+    out = np.clip(out, 0.0, 255.0)
+    alpha = out[..., 3:4] / 255.0
+    rgb = np.where(alpha > 1e-4, out[..., :3] / np.maximum(alpha, 1e-4), 0.0)
+    return np.clip(np.rint(np.concatenate([rgb, out[..., 3:4]], axis=2)), 0, 255).astype(np.uint8)
 
 
 def plan_board(vertices: np.ndarray, spec, drop_m: float = 0.010) -> dict:
@@ -214,15 +272,18 @@ def copy_mesh(mesh_path: Path, dest: Path) -> str:
 
 def capture(mesh_path, out_dir, plan: rigmod.TurntablePlan | None = None, background: str = "white",
             samples: int = 24, threads: int | None = None, overwrite: bool = False, device: str = "cpu",
-            timeout_s: float | None = None, photos: list[str] | None = None, board=None) -> dict:
+            timeout_s: float | None = None, photos: list[str] | None = None, board=None,
+            distortion=None) -> dict:
     """Render a capture session of ``mesh_path`` into ``out_dir``; returns a summary dict.
 
     ``photos`` (names of the plan's photos) renders only those: how a stored capture is checked
     against the code without rendering it all (their sensor noise is drawn afresh).
     ``board``: a :class:`photogrammetry.board.BoardSpec` to lay under the fruit (None: no board,
-    the scene of every earlier capture)."""
+    the scene of every earlier capture). ``distortion``: the lens, OpenCV's ``(k1[, k2[, p1,
+    p2]])`` (None: a pinhole, as every earlier capture)."""
     mesh_path = Path(mesh_path)
     plan = (plan or rigmod.default_plan()).check()
+    lens = rigmod.check_distortion(distortion)
     if background not in BACKGROUNDS and background not in SCENE_BACKGROUNDS:
         raise InputError(None, f"background must be one of {sorted(BACKGROUNDS) + list(SCENE_BACKGROUNDS)}, got "
                          f"{background!r}", field="background")
@@ -263,8 +324,12 @@ def capture(mesh_path, out_dir, plan: rigmod.TurntablePlan | None = None, backgr
         arrays["texture"] = str(work / "texture.png")
         cv2.imwrite(arrays["texture"], cv2.cvtColor(mesh.texture, cv2.COLOR_RGB2BGR))
         # In a scene the photographer walks round the table: the sun stays where it is.
-        views = [CaptureView(camera=c, sun_direction=rigmod.sun_direction(first if in_scene else c).tolist())
-                 for c in cams]
+        try:  # a pinhole render per photo, larger than the photo where the lens needs it
+            renders = [rigmod.render_camera(c, lens)[0] for c in cams]
+        except ValueError as e:
+            raise InputError(None, f"distortion {lens}: {e}", field="distortion") from None
+        views = [CaptureView(camera=r, sun_direction=rigmod.sun_direction(first if in_scene else c).tolist())
+                 for c, r in zip(cams, renders)]
         scene_spec = plan_scene(background, picks, plan.seed) if in_scene else None
         props = []
         if board_plan is not None:
@@ -278,11 +343,16 @@ def capture(mesh_path, out_dir, plan: rigmod.TurntablePlan | None = None, backgr
         result = run_blender_script("blender_scripts.capture", job.to_dict(), timeout_s=timeout_s, threads=threads,
                                     log_path=work / "blender.log")
         t_render = time.perf_counter() - t0
-        for c, png in zip(cams, result["files"]):
+        maps = None  # every photo shares K and so the resampling maps
+        for c, r, png in zip(cams, renders, result["files"]):
             rgba = cv2.imread(png, cv2.IMREAD_UNCHANGED)
             if rgba is None or rgba.shape[2] != 4:
                 raise InputError(png, "Blender did not write an RGBA render")
             rgba = cv2.cvtColor(rgba, cv2.COLOR_BGRA2RGBA)
+            if any(lens):
+                if maps is None or maps[0] != (c.K.tobytes(), r.K.tobytes(), r.width, r.height):
+                    maps = ((c.K.tobytes(), r.K.tobytes(), r.width, r.height), rigmod.distortion_maps(c, r, lens))
+                rgba = distort_render(rgba, c, r, lens, maps=maps[1])
             # A scene is rendered opaque: only the sensor noise is added here.
             photo = composite_photo(rgba, background if not in_scene else "black", rng)
             write_jpeg_with_exif(tmp / c.name, photo, focal_mm=plan.focal_mm, focal_35mm=plan.focal_35mm,
@@ -290,13 +360,15 @@ def capture(mesh_path, out_dir, plan: rigmod.TurntablePlan | None = None, backgr
         gt = tmp / "ground_truth"
         gt.mkdir()
         save_cameras_json(gt / "cameras.json", cams, extra={"world": "mesh frame of ground_truth/mesh, +z up "
-                                                                     "(turntable axis)"})
+                                                                     "(turntable axis)",
+                                                            "distortion": distortion_record(lens)})
         mesh_name = copy_mesh(mesh_path, gt / "mesh")
         extra = {}
         if in_scene:
             (gt / "silhouettes").mkdir()
             for c in cams:
-                cv2.imwrite(str(gt / "silhouettes" / (c.name + ".png")), true_silhouette(c, mesh.vertices, mesh.faces))
+                cv2.imwrite(str(gt / "silhouettes" / (c.name + ".png")),
+                            true_silhouette(c, mesh.vertices, mesh.faces, lens))
             extra = {"scene": scene_spec, "sun_fixed_in_scene": True}
         if board_plan is not None:
             shutil.copy2(work / "board.png", gt / "board.png")
@@ -306,7 +378,7 @@ def capture(mesh_path, out_dir, plan: rigmod.TurntablePlan | None = None, backgr
             "mesh": f"mesh/{mesh_name}", "source_mesh": str(mesh_path), "centre": centre.tolist(),
             "picks": picks, "sun": SUN, "sky": SKY, "turntable": turn_log,
             "ring_radius_m": rigmod.ring_radius(cams), "blender": result.get("blender_version"),
-            "render_seconds": result.get("seconds"), **extra,
+            "render_seconds": result.get("seconds"), "distortion": distortion_record(lens), **extra,
         })
     summary = {"out_dir": str(out_dir), "photos": len(cams), "render_s": t_render,
                "total_s": time.perf_counter() - t0}

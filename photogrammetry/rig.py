@@ -162,3 +162,137 @@ def ring_radius(cams: list[Camera]) -> float:
     """Mean distance of the camera centres from their centroid: the scale accuracy is judged by."""
     C = np.array([c.centre for c in cams])
     return float(np.linalg.norm(C - C.mean(axis=0), axis=1).mean())
+
+
+# ---- lens distortion ---------------------------------------------------------------------------------
+# A real lens is not a pinhole. The rig's photos can carry OpenCV's radial/tangential distortion
+# (distCoeffs k1, k2, p1, p2) about the principal point: a camera point X_cam = (x z, y z, z) is seen at
+#   r2 = x^2 + y^2, radial = 1 + k1 r2 + k2 r2^2,
+#   x_d = x radial + 2 p1 x y + p2 (r2 + 2 x^2),  y_d = y radial + p1 (r2 + 2 y^2) + 2 p2 x y,
+#   pixel = (fx x_d + cx, fy y_d + cy).
+# COLMAP's SIMPLE_RADIAL k is k1 (k2 = p1 = p2 = 0, fx = fy = f) and its OPENCV model these four.
+
+DISTORTION_KEYS = ("k1", "k2", "p1", "p2")
+NO_DISTORTION = (0.0, 0.0, 0.0, 0.0)
+
+
+def check_distortion(coeffs) -> tuple[float, float, float, float]:
+    """``coeffs`` as OpenCV's (k1, k2, p1, p2): fewer values are padded with zeros (``(k1,)``,
+    ``(k1, k2)``), None is no distortion."""
+    if coeffs is None:
+        return NO_DISTORTION
+    c = [float(x) for x in np.atleast_1d(np.asarray(coeffs, dtype=float))]
+    if len(c) not in (1, 2, 4) or not all(np.isfinite(c)):
+        raise InputError(None, f"distortion: expected k1, k1,k2 or k1,k2,p1,p2 (OpenCV), got {coeffs!r}",
+                         field="distortion")
+    return tuple(c + [0.0] * (4 - len(c)))
+
+
+def distort_normalised(xy, coeffs) -> np.ndarray:
+    """OpenCV's distortion of normalised image points (N, 2): ``x / z`` -> ``x_d`` (above)."""
+    k1, k2, p1, p2 = check_distortion(coeffs)
+    xy = np.asarray(xy, dtype=float)
+    x, y = xy[..., 0], xy[..., 1]
+    r2 = x * x + y * y
+    radial = 1.0 + r2 * (k1 + k2 * r2)
+    return np.stack([x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x),
+                     y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y], axis=-1)
+
+
+def undistort_normalised(xy_d, coeffs, tol: float = 1e-13, max_iter: int = 50) -> np.ndarray:
+    """The exact inverse of :func:`distort_normalised` (Newton's method on the 2x2 Jacobian, started
+    at ``x_d``): the normalised pinhole points whose distortion is ``xy_d``. Raises ValueError where
+    it does not converge (the lens folds over: a distortion that strong is outside its range)."""
+    k1, k2, p1, p2 = check_distortion(coeffs)
+    xd = np.asarray(xy_d, dtype=float)
+    xy = xd.copy()
+    for _ in range(max_iter):
+        x, y = xy[..., 0], xy[..., 1]
+        r2 = x * x + y * y
+        radial = 1.0 + r2 * (k1 + k2 * r2)
+        g = 2.0 * (k1 + 2.0 * k2 * r2)  # d radial / d(x, y) = g * (x, y)
+        a = radial + g * x * x + 2.0 * p1 * y + 6.0 * p2 * x
+        b = g * x * y + 2.0 * p1 * x + 2.0 * p2 * y
+        d = radial + g * y * y + 6.0 * p1 * y + 2.0 * p2 * x
+        res = distort_normalised(xy, (k1, k2, p1, p2)) - xd
+        det = a * d - b * b
+        step = np.stack([d * res[..., 0] - b * res[..., 1], a * res[..., 1] - b * res[..., 0]], axis=-1)
+        step /= det[..., None]
+        xy = xy - step
+        if np.all(np.isfinite(step)) and np.abs(step).max(initial=0.0) < tol:
+            break
+    res = np.abs(distort_normalised(xy, (k1, k2, p1, p2)) - xd).max(initial=0.0)
+    if not res < 1e-10 or not (det > 0).all():
+        raise ValueError(f"distortion {coeffs} cannot be inverted over these points (residual {res:.3g}, the "
+                         f"lens folds over where the Jacobian's determinant is <= 0)")
+    return xy
+
+
+def distort_pixels(uv, K, coeffs) -> np.ndarray:
+    """Pinhole pixels (N, 2) of camera matrix ``K`` -> where the distorted lens puts them."""
+    K = np.asarray(K, dtype=float)
+    f, c = np.array([K[0, 0], K[1, 1]]), K[:2, 2]
+    return distort_normalised((np.asarray(uv, float) - c) / f, coeffs) * f + c
+
+
+def undistort_pixels(uv, K, coeffs) -> np.ndarray:
+    """Inverse of :func:`distort_pixels`: distorted pixels -> the pinhole pixels they show."""
+    K = np.asarray(K, dtype=float)
+    f, c = np.array([K[0, 0], K[1, 1]]), K[:2, 2]
+    return undistort_normalised((np.asarray(uv, float) - c) / f, coeffs) * f + c
+
+
+def project_distorted(cam: Camera, X, coeffs) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels (N, 2) and depths (N,) of world points X in the photo of ``cam`` taken through the lens
+    ``coeffs``: the pinhole projection, distorted (without distortion: ``cam.project``, bit for bit)."""
+    coeffs = check_distortion(coeffs)
+    if not any(coeffs):
+        return cam.project(X)
+    Xc = np.atleast_2d(np.asarray(X, float)) @ cam.R.T + cam.t
+    z = Xc[:, 2]
+    xy = Xc[:, :2] / z[:, None]
+    return distort_normalised(xy, coeffs) * np.array([cam.K[0, 0], cam.K[1, 1]]) + cam.K[:2, 2], z
+
+
+def _border_pixels(width: int, height: int, step: float = 4.0) -> np.ndarray:
+    """Points along the image's outer edge (-0.5 .. W - 0.5), every ``step`` px."""
+    xs = np.append(np.arange(-0.5, width - 0.5, step), width - 0.5)
+    ys = np.append(np.arange(-0.5, height - 0.5, step), height - 0.5)
+    return np.concatenate([np.stack([xs, np.full_like(xs, -0.5)], 1), np.stack([xs, np.full_like(xs, height - 0.5)], 1),
+                           np.stack([np.full_like(ys, -0.5), ys], 1), np.stack([np.full_like(ys, width - 0.5), ys], 1)])
+
+
+def render_camera(cam: Camera, coeffs, pad_px: int = 3) -> tuple[Camera, tuple[int, int]]:
+    """The pinhole camera to render so that ``cam``'s photo through the lens ``coeffs`` can be
+    resampled from it: the same pose and focal length, the image grown by ``(mx, my)`` pixels on
+    each side (the principal point moved with it) so that every output pixel's undistorted position
+    -- and ``pad_px`` of interpolation support around it -- lies inside. Returns ``(camera, (mx, my))``;
+    no distortion returns ``cam`` and ``(0, 0)``."""
+    coeffs = check_distortion(coeffs)
+    if not any(coeffs):
+        return cam, (0, 0)
+    W, H = cam.width, cam.height
+    b = _border_pixels(W, H)
+    inner = np.stack(np.meshgrid(np.linspace(-0.5, W - 0.5, 33), np.linspace(-0.5, H - 0.5, 25)), -1).reshape(-1, 2)
+    src = undistort_pixels(np.concatenate([b, inner]), cam.K, coeffs)
+    mx = int(np.ceil(max(0.0, -0.5 - src[:, 0].min(), src[:, 0].max() - (W - 0.5)))) + pad_px
+    my = int(np.ceil(max(0.0, -0.5 - src[:, 1].min(), src[:, 1].max() - (H - 0.5)))) + pad_px
+    if W + 2 * mx < H + 2 * my:  # Blender's horizontal sensor fit needs a landscape render
+        mx = (H + 2 * my - W + 1) // 2
+    K = cam.K.copy()
+    K[0, 2] += mx
+    K[1, 2] += my
+    return Camera(K=K, R=cam.R, t=cam.t, width=W + 2 * mx, height=H + 2 * my, name=cam.name), (mx, my)
+
+
+def distortion_maps(cam: Camera, render_cam: Camera, coeffs) -> tuple[np.ndarray, np.ndarray]:
+    """Where each pixel of the distorted photo reads the pinhole render (float64 x and y maps, ``cam``'s
+    H x W): output pixel (u, v) reads the position in the render of ``render_cam``
+    (:func:`render_camera`) that shows the point whose distorted projection is (u, v)."""
+    if not np.allclose([render_cam.K[0, 0], render_cam.K[1, 1]], [cam.K[0, 0], cam.K[1, 1]], rtol=1e-12):
+        raise ValueError("the render and the photo must share the focal length (photogrammetry.rig.render_camera)")
+    uu, vv = np.meshgrid(np.arange(cam.width, dtype=float), np.arange(cam.height, dtype=float))
+    src = undistort_pixels(np.stack([uu, vv], -1).reshape(-1, 2), cam.K, coeffs)
+    src += render_cam.K[:2, 2] - cam.K[:2, 2]
+    src = src.reshape(cam.height, cam.width, 2)
+    return src[..., 0].copy(), src[..., 1].copy()

@@ -36,6 +36,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from photogrammetry.cameras import Camera
+from straw3d.geometry.rotations import vector_angle_deg
 
 log = logging.getLogger(__name__)
 
@@ -110,7 +111,7 @@ def _axis_from_pairs(Rs: list[np.ndarray], pairs, min_angle_deg: float = 5.0) ->
         return None, float("inf")
     A = np.array(axes)
     a = np.linalg.eigh(A.T @ A)[1][:, -1]
-    spread = np.degrees(np.arccos(np.clip(np.abs(A @ a), 0.0, 1.0)))
+    spread = vector_angle_deg(A * np.where(A @ a < 0, -1.0, 1.0)[:, None], a)  # an axis and its opposite are one
     return a, float(np.median(spread))
 
 
@@ -132,7 +133,7 @@ def ring_features(cams: list[Camera], axis: np.ndarray) -> tuple[np.ndarray, np.
     """Per photo, what is constant within a ring: the angle between the optical axis and the
     turntable axis, and the roll (the direction the axis points to in the image), degrees."""
     A = np.array([c.R @ axis for c in cams])  # the axis in each camera's frame
-    view = np.degrees(np.arccos(np.clip(A[:, 2], -1.0, 1.0)))
+    view = vector_angle_deg(A, [0.0, 0.0, 1.0])
     roll = np.degrees(np.arctan2(A[:, 0], -A[:, 1])) % 360.0
     return view, roll
 
@@ -198,7 +199,7 @@ class TurntableModel:
             steps = np.diff(np.r_[th, th[0] + 360.0]) if len(th) > 1 else np.zeros(0)
             z = self.ring_R[r][2]
             rings.append({"photos": int(len(th)),
-                          "view_to_axis_deg": round(float(np.degrees(np.arccos(np.clip(z @ self.axis, -1, 1)))), 2),
+                          "view_to_axis_deg": round(float(vector_angle_deg(z, self.axis)), 2),
                           "step_deg_median": round(float(np.median(steps)), 2) if len(steps) else None,
                           "step_deg_max": round(float(steps.max()), 2) if len(steps) else None})
         return {"rings": rings, "axis_spread_deg": round(float(self.axis_spread_deg), 3)}

@@ -291,3 +291,40 @@ def read_config_file(path, expected: str, empty_ok: bool = False) -> dict:
     if not isinstance(doc, dict):
         raise InputError(path, f"expected {expected}")
     return doc
+
+
+def apply_sets(doc: dict, items, option: str = "--set") -> dict:
+    """A copy of the config mapping ``doc`` with each ``KEY=VALUE`` of ``items`` set, ``KEY`` dotted
+    through the sections (``render.lighting.randomise=false``), ``VALUE`` read as YAML (``false``,
+    ``12``, ``[0, 90]``, ``{num: 5}``, ``null``). Nothing is checked here beyond the syntax: the
+    result is read like the file itself, so an unknown key or a bad value is refused by name."""
+    import copy
+
+    out = copy.deepcopy(doc)
+    for item in items or ():
+        key, sep, value = str(item).partition("=")
+        parts = key.strip().split(".")
+        if not sep or not all(parts):
+            raise InputError(None, f"expected SECTION.KEY=VALUE, got {item!r} (e.g. {option} "
+                                   f"render.lighting.randomise=false)", field=option)
+        try:
+            parsed = yaml.safe_load(value) if value.strip() else None
+        except yaml.YAMLError as e:
+            raise InputError(None, f"{key}: {value!r} is not a YAML value ({e.problem})", field=option) from None
+        node = out
+        for i, part in enumerate(parts[:-1]):
+            nxt = node.get(part)
+            if nxt is None:
+                nxt = node[part] = {}
+            elif not isinstance(nxt, dict):
+                raise InputError(None, f"{key}: {'.'.join(parts[:i + 1])} is {nxt!r}, not a section", field=option)
+            node = nxt
+        node[parts[-1]] = parsed
+    return out
+
+
+def sets_source(source, items) -> str | None:
+    """How a config read with ``--set`` names itself in messages and in the manifest."""
+    if not items:
+        return None if source is None else str(source)
+    return f"{source if source is not None else 'built-in defaults'} with --set {' '.join(map(str, items))}"

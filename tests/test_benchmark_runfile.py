@@ -32,3 +32,42 @@ def test_run_file_records_figures_date_commit_load_cpu_and_threads(tmp_path):
 
 def test_interleaved_order():
     assert _runfile().interleaved([1, 2], 3) == [1, 2, 1, 2, 1, 2]
+
+
+def test_run_file_records_parameters_and_the_whole_command(tmp_path):
+    """Mutant rejected: RunFile dropping ``parameters`` (the file would not say what ran)."""
+    rf = _runfile()
+    run = rf.RunFile("demo_bench", threads=1, parameters={"views": 24, "out": tmp_path})
+    doc = json.loads(run.write({}, out_dir=tmp_path).read_text())
+    assert doc["parameters"] == {"views": 24, "out": str(tmp_path)}
+    assert doc["command"] == rf.full_command()
+
+
+def test_every_benchmark_writes_through_runfile_with_its_parameters():
+    """Every benchmark script with a ``main`` writes its run file through ``benchmarks/runfile.py``
+    and hands it every parameter (its parsed arguments); no script writes run files of its own;
+    shell benchmarks pass ``--parameters``. Mutant rejected: synthetic_to_real.py writing its own
+    JSON beside runfile.py (it did, until issue 21)."""
+    import ast
+
+    bench = REPO_ROOT / "benchmarks"
+    helpers = {"runfile.py", "train_figures.py"}  # the writer itself; figures printed for train_bench.sh
+    checked = []
+    for path in sorted(bench.glob("*.py")):
+        if path.name in helpers:
+            continue
+        tree = ast.parse(path.read_text())
+        if not any(isinstance(n, ast.FunctionDef) and n.name == "main" for n in tree.body):
+            continue
+        calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", None) == "RunFile"]
+        assert calls, f"{path.name} does not write a run file through runfile.RunFile"
+        for c in calls:
+            assert "parameters" in {k.arg for k in c.keywords}, f"{path.name}: RunFile(...) without parameters="
+        text = path.read_text()
+        assert "json.dumps(record" not in text and "results_dir /" not in text, f"{path.name} writes its own run file"
+        checked.append(path.name)
+    assert "synthetic_to_real.py" in checked and len(checked) >= 14, checked
+    for sh in sorted(bench.glob("*.sh")):
+        text = sh.read_text()
+        if "runfile.py write" in text:
+            assert "--parameters" in text, f"{sh.name}: runfile.py write without --parameters"

@@ -57,6 +57,8 @@ def test_wedge_berries_are_flattened(v2):
         body = v[: a.extra["stats"]["body_faces"]]
         mid = body[np.abs(body[:, 1] - np.median(body[:, 1])) < 0.1 * a.extra["stats"]["length_m"]]
         ratio = np.ptp(mid[:, 2]) / np.ptp(mid[:, 0])
+        # Measured: at most 7.8 % off on these 12 berries, the same under every OpenBLAS kernel; over
+        # seeds 1-13 up to 13 % (elongated and conic shapes: seeds 2 and 3 would not pass this bound).
         assert ratio == pytest.approx(p["flatten"], rel=0.12), (p["family"], ratio, p["flatten"])
         if p["family"] == "wedge":
             assert ratio < 0.9

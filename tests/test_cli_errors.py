@@ -113,4 +113,8 @@ def test_dataset_asset_render_photogrammetry_and_build_errors(train_dataset, tmp
     _check(["add-berry", nowhere, "--id", "a", "--out", tmp_path / "b"], capsys)
     assert "--config" in _check(["build"], capsys)
     _check(["build", "--config", tmp_path / "none.yaml"], capsys)
+    assert "render.lighting.randomize" in _check(["build", "--berries", berry.parent, "--out", tmp_path / "ds",
+                                                  "--set", "render.lighting.randomize=false"], capsys)
+    assert "--set" in _check(["render", berry, "--out", tmp_path / "ds", "--set", "render.n_phi"], capsys)
+    assert "render.n_phi" in _check(["render", berry, "--out", tmp_path / "ds", "--set", "render.n_phi=0"], capsys)
     _check(["no-such-command"], capsys)

@@ -176,3 +176,29 @@ def test_empty_yaml_sections_read_as_their_defaults(tmp_path):
         Straw3DConfig.train_section(path)
     with pytest.raises(InputError, match=r"--preset: unknown preset 'nope'"):
         model_config("keypoints", "nope")
+
+
+def test_set_options_change_the_config_as_the_file_would(tmp_path):
+    """``straw3d build/render --set SECTION.KEY=VALUE`` (issue 22): a dotted key through the sections,
+    the value read as YAML, then checked by the one reader like the file itself. Mutants rejected:
+    the value kept as a string (``randomise: "false"`` is refused as not a flag); an unknown key
+    created silently (the reader would drop it: it names it)."""
+    from straw3d.config_file import apply_sets, sets_source
+
+    path = tmp_path / "c.yaml"
+    path.write_text(yaml.safe_dump({"seed": 3, "render": {"n_phi": 4}, "build": BUILD}))
+    sets = ["render.lighting.randomise=false", "render.theta={start: 0, stop: 60, num: 3}", "seed=9"]
+    cfg = Straw3DConfig.from_yaml(path, sets=sets)
+    assert cfg.render.lighting.randomise is False and cfg.seed == 9 and cfg.render.n_phi == 4
+    assert (cfg.render.theta.stop, cfg.render.theta.num) == (60.0, 3) and cfg.render.n_views == 12
+    assert cfg.source == f"{path} with --set {' '.join(sets)}" == sets_source(path, sets)
+    assert Straw3DConfig.from_yaml(path).render.lighting.randomise is True  # the file is unchanged
+    with pytest.raises(InputError, match=r"render\.lighting\.randomize"):
+        Straw3DConfig.from_yaml(path, sets=["render.lighting.randomize=false"])
+    with pytest.raises(InputError, match=r"render\.n_phi.*0"):
+        Straw3DConfig.from_yaml(path, sets=["render.n_phi=0"])
+    with pytest.raises(InputError, match=r"--set: expected SECTION\.KEY=VALUE"):
+        apply_sets({}, ["render.n_phi"])
+    with pytest.raises(InputError, match=r"render\.n_phi is 4, not a section"):
+        apply_sets({"render": {"n_phi": 4}}, ["render.n_phi.x=1"])
+    assert apply_sets({"a": {"b": 1}}, ["a.c=[1, 2]", "d.e=null"]) == {"a": {"b": 1, "c": [1, 2]}, "d": {"e": None}}

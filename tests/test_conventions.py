@@ -40,17 +40,20 @@ def test_axis_order_is_z_x_y():
 
 
 def test_round_trip_over_grid():
+    """Exact up to float64 noise, which measures 3e-14 deg (phi, yaw), 7e-15 deg (theta) and 5e-16
+    (matrix entries) over this grid, under the Nehalem and Haswell OpenBLAS kernels; the bounds sit
+    three to four orders above. theta by asin(-Vz) instead of atan2 is off by 9e-10 deg at 89.9999."""
     for phi, theta, yaw in itertools.product(
-        np.linspace(-180, 179, 19), np.linspace(0, 89.5, 10), np.linspace(-180, 170, 8)
+        np.linspace(-180, 179, 19), [*np.linspace(0, 89.5, 10), 89.9999, -45.0, -89.9999], np.linspace(-180, 170, 8)
     ):
         R = rot.rotation_from_angles(phi, theta, yaw)
         np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
         assert np.linalg.det(R) == pytest.approx(1.0)
         p2, t2, y2 = rot.angles_from_rotation(R)
-        assert rot.phi_error_deg(p2, phi) < 1e-7
-        assert t2 == pytest.approx(theta, abs=1e-7)
-        assert rot.phi_error_deg(y2, yaw) < 1e-6
-        np.testing.assert_allclose(rot.rotation_from_angles(p2, t2, y2), R, atol=1e-10)
+        assert rot.phi_error_deg(p2, phi) < 1e-10
+        assert t2 == pytest.approx(theta, abs=1e-10)
+        assert rot.phi_error_deg(y2, yaw) < 1e-10
+        np.testing.assert_allclose(rot.rotation_from_angles(p2, t2, y2), R, atol=1e-12)
 
 
 @pytest.mark.parametrize("phi", [-180.0, 180.0, 179.999])
@@ -79,6 +82,25 @@ def test_angular_error_and_phi_error():
     b = rot.direction_from_angles(10, 45)
     assert rot.angular_error_deg(a, b) == pytest.approx(15.0)
     assert rot.phi_error_deg(179.0, -179.0) == pytest.approx(2.0)
+    assert np.isnan(rot.angular_error_deg([0, 0, 0], [0, 0, 1]))  # no direction, no angle
+
+
+@pytest.mark.parametrize("angle_deg", [1e-9, 1e-6, 1e-3, 1.0, 90.0, 179.0, 179.999999])
+def test_small_and_large_angles_keep_their_precision(angle_deg):
+    """Rotation and vector angles by atan2 (axis-angle), not arccos: arccos(1 - x^2/2) reads a
+    1e-9 deg angle as 0 or ~1.2e-6 deg depending on rounding. Relative error 1e-6 at every angle."""
+    a = np.deg2rad(angle_deg)
+    axis = np.array([0.3, -0.5, 0.81])
+    axis /= np.linalg.norm(axis)
+    K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    R = np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K  # Rodrigues
+    base = rot.rotation_from_angles(30.0, 20.0, 50.0)
+    assert rot.rotation_angle_deg(R) == pytest.approx(angle_deg, rel=1e-6)
+    assert rot.relative_rotation_angle_deg(R @ base, base) == pytest.approx(angle_deg, rel=1e-6)
+    v = np.array([1.0, 0.0, 0.0])
+    w = np.array([np.cos(a), np.sin(a), 0.0]) * 3.0
+    assert rot.vector_angle_deg(v, w) == pytest.approx(angle_deg, rel=1e-6)
+    assert rot.angular_error_deg(v, w) == pytest.approx(angle_deg, rel=1e-6)
 
 
 def test_phi_from_exact_projected_keypoints_equals_ground_truth():
@@ -144,3 +166,38 @@ def test_blender_camera_refuses_non_square_pixels():
     K = np.array([[1000.0, 0, 128], [0, 900.0, 128], [0, 0, 1]])
     with pytest.raises(ValueError, match="square pixels"):
         camera.opencv_to_blender(K, np.eye(3), [0, 0, 1], 256, 256)
+
+
+# ---- the calyx side and the field camera (issue 22; docs/conventions.md, "Folded theta") -----
+
+@pytest.mark.parametrize("elevation, azimuth, roll, phi, theta, yaw, v", [
+    (0, 180, 0, -180, 0, 0, [0, 1, 0]),  # level, from the berry's -z side: tip straight down, R = Rz(180)
+    (0, 90, 0, -180, 0, 90, [0, 1, 0]),  # from +x: the same picture, the berry turned about its axis
+    (0, 180, 10, -170, 0, 0, [-0.174, 0.985, 0]),  # rolled 10 deg: the tip swings clockwise on screen
+    (30, 180, 0, -180, -30, 0, [0, 0.866, 0.5]),  # from 30 deg above: the tip points away (theta < 0)
+    (-30, 180, 0, -180, 30, 0, [0, 0.866, -0.5]),  # from below: towards the camera (the paper's side)
+])
+def test_field_camera_worked_examples(elevation, azimuth, roll, phi, theta, yaw, v):
+    """A hanging berry (tip down, berry +y up) seen by a level camera: phi = 180 + roll,
+    theta = -elevation, yaw = 180 - azimuth. Mutants rejected: the elevation's sign flipped
+    (theta +30 from above), roll the other way (phi 170 instead of -170)."""
+    R = rot.rotation_from_field_view(elevation, azimuth, roll)
+    np.testing.assert_allclose(R @ R.T, np.eye(3), atol=1e-12)
+    assert np.linalg.det(R) == pytest.approx(1.0)
+    p, t, y = rot.angles_from_rotation(R)
+    assert rot.phi_error_deg(p, phi) < 1e-9 and t == pytest.approx(theta, abs=1e-9)
+    assert rot.phi_error_deg(y, yaw) < 1e-9
+    np.testing.assert_allclose(rot.direction_from_rotation(R), v, atol=1e-3)
+    # Independently of the angles: the camera looks down (forward has a -y part) when above, and
+    # its image x stays horizontal before the roll.
+    forward = R.T @ [0, 0, 1]
+    assert forward[1] == pytest.approx(-np.sin(np.radians(elevation)), abs=1e-12)
+    assert (rot.rot_z(np.radians(roll)).T @ R)[0, 1] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_folding_theta_and_direction_mirror_the_calyx_side_onto_the_tip_side():
+    assert rot.fold_theta_deg([-30.0, 0.0, 49.0, -90.0]).tolist() == [30.0, 0.0, 49.0, 90.0]
+    v = rot.direction_from_angles(20.0, -30.0)
+    np.testing.assert_allclose(rot.fold_direction(v), rot.direction_from_angles(20.0, 30.0), atol=1e-12)
+    tip_side = rot.direction_from_angles(np.array([0.0, 20.0, 33.0]), np.array([0.0, 49.0, 90.0]))
+    assert np.array_equal(rot.fold_direction(tip_side), tip_side)  # the identity for theta >= 0

@@ -121,9 +121,10 @@ def test_coco_export_round_trip(train_dataset, rendered, tmp_path):
     metas = [s.meta for s in iter_samples(out)]
     assert any(mt["crop"]["padded"] for mt in metas)
     assert all(mt["crop"]["padded"] == any(mt["crop"]["pad_px"]) for mt in metas)
-    # Key point indices work as well as names; the imported set exports to COCO again.
+    # Key point indices (written index:N; a bare number would be a name) work as well as names;
+    # the imported set exports to COCO again.
     again = tmp_path / "by_index"
-    import_annotations([ann], "coco", "0", "1", again, progress=False)
+    import_annotations([ann], "coco", "index:0", "index:1", again, progress=False)
     assert [s.meta["keypoints"] for s in iter_samples(again)] == [mt["keypoints"] for mt in metas]
     doc = json.loads(export_coco(out, tmp_path / "re" / "a.json", progress=False).read_text())
     assert len(doc["annotations"]) == len(rendered) and "angles_deg" not in doc["annotations"][0]
@@ -251,8 +252,9 @@ def _point_outside_coco(doc, folder):
     return f"annotation {doc['annotations'][2]['id']}"
 
 
-def _no_tip_coco(doc, folder):
-    doc["annotations"][3]["keypoints"][3:6] = [0, 0, 0]
+def _no_point_coco(doc, folder):
+    # Neither point labelled (one alone is an absent point: tests/test_dataset_import_labels.py).
+    doc["annotations"][3]["keypoints"][0:6] = [0, 0, 0, 0, 0, 0]
     return f"annotation {doc['annotations'][3]['id']}"
 
 
@@ -267,10 +269,11 @@ def _point_outside_labelme(doc, f):
     return f"shape {pt}"
 
 
-def _no_tip_labelme(doc, f):
-    i = next(i for i, s in enumerate(doc["shapes"]) if s["label"] == "tip")
-    del doc["shapes"][i]
-    return "without both key points"
+def _no_point_labelme(doc, f):
+    # The first tip and the first top of photo_001 are the same berry's (tips are listed first).
+    for label in ("tip", "top"):
+        del doc["shapes"][next(i for i, s in enumerate(doc["shapes"]) if s["label"] == label)]
+    return "without key points"
 
 
 def _image_gone_yolo(vals, f):
@@ -284,18 +287,18 @@ def _point_outside_yolo(vals, f):
     return "line 1"
 
 
-def _no_tip_yolo(vals, f):
-    vals[8:11] = ["0", "0", "0"]
+def _no_point_yolo(vals, f):
+    vals[5:11] = ["0"] * 6
     return "line 1"
 
 
 CASES = {
     "coco": (_coco_case, {"missing image": _drop_image_coco, "point outside the image": _point_outside_coco,
-                          "without both key points": _no_tip_coco}),
+                          "without key points": _no_point_coco}),
     "labelme": (_labelme_case, {"not found": _image_gone_labelme, "point outside the image": _point_outside_labelme,
-                                "without both key points": _no_tip_labelme}),
+                                "without key points": _no_point_labelme}),
     "yolo": (_yolo_case, {"no image": _image_gone_yolo, "point outside the image": _point_outside_yolo,
-                          "without both key points": _no_tip_yolo}),
+                          "without key points": _no_point_yolo}),
 }
 
 

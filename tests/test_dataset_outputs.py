@@ -9,7 +9,9 @@ import pytest
 
 from straw3d.berries.asset import load_berry
 from straw3d.dataset.coco import export_coco
-from straw3d.dataset.contact_sheet import HEADER_H, LABEL_H, TIP_COLOUR, TOP_COLOUR, contact_sheet
+from straw3d.dataset.contact_sheet import (
+    HEADER_H, LABEL_H, TIP_COLOUR, TOP_COLOUR, contact_sheet, header_height, header_lines,
+)
 from straw3d.dataset.shards import iter_shard
 
 
@@ -38,7 +40,11 @@ def test_manifest_content(ellipsoid_dataset_master, ellipsoid_asset, ellipsoid_s
 def test_contact_sheet_size_and_markers(tmp_path, ellipsoid_samples):
     out = contact_sheet(ellipsoid_samples, tmp_path / "sheet.png", cols=4, tile=64)
     img = cv2.cvtColor(cv2.imread(str(out)), cv2.COLOR_BGR2RGB)
-    assert img.shape == (HEADER_H + 2 * (64 + LABEL_H), 4 * 64, 3)
+    # 256 px is too narrow for the header on one line: it wraps, LINE_H per further line.
+    lines = header_lines(ellipsoid_samples, 4 * 64)
+    head = header_height(len(lines))
+    assert len(lines) > 1 and head > HEADER_H and "hollow = hidden" in " ".join(lines)
+    assert img.shape == (head + 2 * (64 + LABEL_H), 4 * 64, 3)
     # The tiles are at native size here: a visible key point is a filled dot at its own pixel, a
     # hidden one a ring whose centre keeps the image's colour.
     seen = set()
@@ -46,7 +52,7 @@ def test_contact_sheet_size_and_markers(tmp_path, ellipsoid_samples):
         r, c = divmod(i, 4)
         for name, colour in (("top", TOP_COLOUR), ("tip", TIP_COLOUR)):
             u, v, visible = s.meta["keypoints"][name]
-            px = img[HEADER_H + r * (64 + LABEL_H) + int(round(v)), c * 64 + int(round(u))].astype(int)
+            px = img[head + r * (64 + LABEL_H) + int(round(v)), c * 64 + int(round(u))].astype(int)
             assert (np.abs(px - colour).max() <= 40) == bool(visible), (s.key, name, px)
             seen.add(visible)
     assert seen == {0, 1}

@@ -50,12 +50,13 @@ def module_file(name: str) -> str | None:
     return None
 
 
-def imported_files(path: Path) -> list[tuple[int, str, str]]:
-    """(line, module as written, its file) for every import of a project module in ``path``."""
+def imported_files(path: Path, tree: ast.AST | None = None) -> list[tuple[int, str, str]]:
+    """(line, module as written, its file) for every import of a project module in ``path``
+    (only those inside ``tree``, a node of that file's syntax tree, when given)."""
     rel = path.relative_to(ROOT).as_posix()
     package = rel.rsplit("/", 1)[0].replace("/", ".")
     out = []
-    for node in ast.walk(ast.parse(path.read_text(), filename=rel)):
+    for node in ast.walk(tree if tree is not None else ast.parse(path.read_text(), filename=rel)):
         if isinstance(node, ast.Import):
             names = [a.name for a in node.names]
         elif isinstance(node, ast.ImportFrom):

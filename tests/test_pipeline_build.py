@@ -1,5 +1,9 @@
 """``straw3d build`` end to end with real Blender renders (tiny: 2x2 views at 64 px, 1 sample):
-incremental reruns, failure isolation, kill -9 and resume, Ray equals local."""
+incremental reruns, failure isolation, kill -9 and resume, Ray equals local.
+
+Mutant rejected (tried once, reverted): the build trusting the record's hash without the shards'
+sha256 (``state.is_current(..., check_sha=False)`` in ``_plan_render``, or as its default): the
+damaged-shard step of test_rerun_skips_and_only_new_or_changed_berries_render."""
 
 import json
 import os
@@ -55,11 +59,23 @@ def test_rerun_skips_and_only_new_or_changed_berries_render(tmp_path, tiny_berri
     assert again.ok and again.rendered == [] and sorted(again.up_to_date) == ["b0", "b1"]
     assert [_attempt_headers(out, b) for b in ("b0", "b1")] == [1, 1]
 
+    # A damaged shard (one byte changed, same size, same mtime) re-renders its berry alone: its record's
+    # input hash still matches, only the shard's sha256 tells. The new shard is the old one, byte for byte.
+    damaged = sorted((out / "shards").glob("b0-*.tar"))[0]
+    data, st = bytearray(damaged.read_bytes()), damaged.stat()
+    data[len(data) // 2] ^= 0xFF
+    damaged.write_bytes(bytes(data))
+    os.utime(damaged, ns=(st.st_atime_ns, st.st_mtime_ns))
+    repaired = build_dataset(cfg, progress=False)
+    assert repaired.ok and repaired.rendered == ["b0"] and repaired.up_to_date == ["b1"], repaired.summary()
+    assert [_attempt_headers(out, b) for b in ("b0", "b1")] == [2, 1]
+    assert {s["name"]: s["sha256"] for s in load_manifest(out)["shards"]} == shas and verify_dataset(out) == []
+
     # Adding one berry renders one berry.
     copy_berries(tiny_berries_src, berries, ids={"b2"})
     added = build_dataset(cfg, progress=False)
     assert added.ok and added.rendered == ["b2"], added.summary()
-    assert [_attempt_headers(out, b) for b in ("b0", "b1", "b2")] == [1, 1, 1]
+    assert [_attempt_headers(out, b) for b in ("b0", "b1", "b2")] == [2, 1, 1]
     assert {s["name"]: s["sha256"] for s in load_manifest(out)["shards"] if s["berry_id"] != "b2"} == shas
 
     # Changing one berry's berry.yaml re-renders that berry alone.

@@ -1,4 +1,12 @@
-"""Render stage, the pure-numpy side: config checks, the view plan, lighting, ray casts, depth."""
+"""Render stage, the pure-numpy side: config checks, the view plan, lighting, ray casts, depth.
+
+Field views and the calyx side (issue 22), mutants each test below was seen to fail on (tried
+once, reverted): the elevation's sign flipped in ``rotation_from_field_view`` (the camera below the
+berry for a positive elevation); the field draws from the dataset seed instead of the view seed;
+``roll`` applied the other way (phi = 180 - roll); the sample's ``view`` record written for default
+plans; verify without the field-camera check (a changed elevation passes) or without the
+theta-sign check.
+"""
 
 import numpy as np
 import pytest
@@ -8,7 +16,9 @@ import yaml
 from straw3d.berries.asset import BerryAsset
 from straw3d.errors import InputError
 from straw3d.geometry.camera import project
-from straw3d.geometry.rotations import angles_from_rotation, phi_from_keypoints, rotation_from_angles, wrap_deg
+from straw3d import seeds
+from straw3d.geometry.rotations import (angles_from_rotation, phi_from_keypoints, rotation_from_angles,
+                                       rotation_from_field_view, wrap_deg)
 from straw3d.render.config import RenderConfig
 from straw3d.render.lighting import blackbody_rgb, sun_direction_cam
 from straw3d.render.plan import plan_views
@@ -45,6 +55,13 @@ def test_config_defaults_match_the_paper_grid():
     ({"lighting": {"sun_strength": [5, 1]}}, "render.lighting.sun_strength"),
     ({"denoise": "yes"}, "render.denoise"),
     ({"sampels": 16}, "render.sampels"),
+    ({"theta": {"start": -100}}, "render.theta.start"),
+    ({"views": {"mode": "orbit"}}, "render.views.mode"),
+    ({"views": {"elevation_deg": [10, -10]}}, "render.views.elevation_deg"),
+    ({"views": {"elevation_deg": [-95, 0]}}, "render.views.elevation_deg"),
+    ({"views": {"roll_deg": [-200, 0]}}, "render.views.roll_deg"),
+    ({"views": {"count": 0}}, "render.views.count"),
+    ({"views": {"tilt_deg": [0, 5]}}, "render.views.tilt_deg"),
 ])
 def test_config_out_of_range_names_file_and_field(tmp_path, section, field):
     path = tmp_path / "straw3d.yaml"
@@ -170,3 +187,111 @@ def test_depth_map_matches_ray_cast(tmp_path):
         ray = x.camera.R.T @ (ray_cam / np.linalg.norm(ray_cam))
         dist = first_hits(centre, ray[None], v, f)[0]
         assert depth[ys[i], xs[i]] == pytest.approx(dist * (ray_cam / np.linalg.norm(ray_cam))[2], abs=1e-6)
+
+
+# ---- field views and the calyx side (issue 22) ------------------------------------------------
+
+FIELD = {"mode": "field", "count": 40, "elevation_deg": [-30.0, 30.0], "roll_deg": [-10.0, 10.0]}
+
+
+def test_views_section_is_grid_by_default_and_leaves_the_config_dict_as_before():
+    default = RenderConfig().to_dict()
+    assert "views" not in default and RenderConfig().views.mode == "grid" and RenderConfig().n_views == 84
+    assert RenderConfig.from_dict({"views": {"mode": "grid"}}).to_dict() == default
+    field = RenderConfig.from_dict({"views": FIELD})
+    assert field.n_views == 40 and field.to_dict()["views"]["mode"] == "field"
+    assert RenderConfig.from_dict(field.to_dict()) == field  # round trip
+    assert RenderConfig.from_dict({"theta": {"start": -90.0}}).theta.start == -90.0
+
+
+def test_field_views_are_a_level_camera_around_a_hanging_berry(tmp_path):
+    """Each view's drawn elevation, azimuth and roll (from the view seed's own stream) make a
+    camera that is above the berry by sin(elevation) of its distance, sees it hang tip down in the
+    image turned by the roll (phi = 180 + roll), and tilted away (theta = -elevation) when above."""
+    asset, v, _ = ellipsoid_asset(tmp_path)
+    cfg = RenderConfig.from_dict({"views": FIELD})
+    views = plan_views(asset, cfg, seed=3, vertices=v)
+    assert len(views) == 40 and [x.view_index for x in views] == list(range(40))
+    target = (asset.top + asset.tip) / 2
+    drawn = np.array([[x.view[k] for k in ("elevation_deg", "azimuth_deg", "roll_deg")] for x in views])
+    assert drawn[:, 0].min() >= -30 and drawn[:, 0].max() <= 30 and np.ptp(drawn[:, 0]) > 40
+    assert np.abs(drawn[:, 2]).max() <= 10 and np.ptp(drawn[:, 1]) > 180
+    for x, (el, az, roll) in zip(views, drawn):
+        g = seeds.rng(x.seed, "field")  # the view seed's own stream, in this order
+        assert [g.uniform(-30, 30), g.uniform(-180, 180), g.uniform(-10, 10)] == [el, az, roll]
+        assert x.view["mode"] == "field" and x.seed == seeds.derive_seed(3, "render", asset.id, x.view_index)
+        c = x.camera.centre - target  # independent of the angles: where the camera is
+        assert c[1] / np.linalg.norm(c) == pytest.approx(np.sin(np.radians(el)), abs=1e-9)
+        assert np.degrees(np.arctan2(c[0], c[2])) == pytest.approx(az, abs=1e-6)
+        assert np.allclose(x.camera.R @ target + x.camera.t, [0, 0, 0.30])
+        np.testing.assert_allclose(x.camera.R, rotation_from_field_view(el, az, roll), atol=1e-12)
+        np.testing.assert_allclose(x.camera.R, rotation_from_angles(x.phi_deg, x.theta_deg, x.yaw_deg), atol=1e-12)
+        assert x.theta_deg == pytest.approx(-el, abs=1e-9)
+        assert x.view["theta_sign"] == (-1 if el > 0 else 1) and x.view["theta_folded_deg"] == abs(x.theta_deg)
+        uv, z = x.camera.project(np.stack([asset.top, asset.tip]))
+        assert abs(wrap_deg(phi_from_keypoints(uv[0], uv[1]) - (180.0 + roll))) < 1e-6  # tip down, rolled
+        assert abs(wrap_deg(x.phi_deg - (180.0 + roll))) < 1e-9
+        assert (z[0] < z[1]) == (el > 0)  # from above the top is nearer than the tip
+    again = plan_views(asset, cfg, seed=3, vertices=v)
+    assert [(x.seed, x.view, x.lighting) for x in again] == [(x.seed, x.view, x.lighting) for x in views]
+    other = plan_views(asset, cfg, seed=4, vertices=v)
+    assert all(a.view["elevation_deg"] != b.view["elevation_deg"] for a, b in zip(views, other))
+
+
+def test_a_theta_grid_reaching_the_calyx_side_records_the_sign_and_the_folded_theta(tmp_path):
+    asset, v, _ = ellipsoid_asset(tmp_path)
+    cfg = RenderConfig.from_dict({"theta": {"start": -90.0, "stop": 90.0, "num": 5}, "n_phi": 3})
+    views = plan_views(asset, cfg, seed=5, vertices=v)
+    axis = (asset.top - asset.tip) / np.linalg.norm(asset.top - asset.tip)
+    assert [x.theta_deg for x in views[::3]] == [-90.0, -45.0, 0.0, 45.0, 90.0]
+    assert [x.view for x in views[::3]] == [{"mode": "grid", "theta_sign": s, "theta_folded_deg": f}
+                                            for s, f in ((-1, 90.0), (-1, 45.0), (1, 0.0), (1, 45.0), (1, 90.0))]
+    for x in views:
+        assert np.allclose(angles_from_rotation(x.camera.R)[1], x.theta_deg)
+        # theta < 0: the camera is on the calyx side of the top's plane (it sees the top end on).
+        assert (((x.camera.centre - asset.top) @ axis) > 0) == (x.theta_deg < -10)
+    # The default grid records nothing: its samples keep their bytes.
+    assert all(x.view is None for x in plan_views(asset, RenderConfig(), seed=5, vertices=v))
+
+
+def _silhouette_samples(asset, v, f, cfg, seed):
+    """Samples made by the render stage's own annotation from a z-buffer silhouette (no Blender)."""
+    from straw3d.render.views import annotate
+
+    mesh = type("M", (), {"vertices": v, "faces": f})
+    out = []
+    for x in plan_views(asset, cfg, seed, vertices=v):
+        rgba = np.zeros((x.camera.width, x.camera.width, 4), np.float32)
+        rgba[depth_map(x.camera.K, x.camera.R, x.camera.t, v, f, x.camera.width) > 0] = [0.8, 0.1, 0.1, 1.0]
+        out.append(annotate(asset, mesh, x, rgba, cfg))
+    return out
+
+
+def test_verify_accepts_calyx_side_samples_and_flags_a_wrong_view_record(tmp_path):
+    import copy
+
+    from straw3d.dataset.verify import check_sample
+
+    asset, v, f = ellipsoid_asset(tmp_path)
+    cfg = RenderConfig.from_dict({"views": {**FIELD, "count": 6}, "image_size": 64})
+    samples = _silhouette_samples(asset, v, f, cfg, seed=8)
+    kp3d = asset.keypoints_3d
+    assert any(s.meta["angles_deg"]["theta"] < 0 for s in samples)
+    for s in samples:
+        assert check_sample(s, kp3d) == [], s.key
+        assert s.meta["view"]["mode"] == "field"
+    calyx = next(s for s in samples if s.meta["angles_deg"]["theta"] < 0)
+    grid = _silhouette_samples(asset, v, f, RenderConfig.from_dict({"image_size": 64, "theta": {"num": 2},
+                                                                      "n_phi": 1}), seed=8)
+    assert all("view" not in s.meta and check_sample(s, kp3d) == [] for s in grid)
+
+    def changed(edit):
+        s = copy.deepcopy(calyx)
+        edit(s.meta)
+        return check_sample(s, kp3d)
+
+    assert any("not the field camera" in p for p in changed(lambda m: m["view"].update(elevation_deg=-m["view"][
+        "elevation_deg"])))
+    assert any("theta_sign" in p for p in changed(lambda m: m["view"].update(theta_sign=1)))
+    assert any("theta_folded_deg" in p for p in changed(lambda m: m["view"].update(theta_folded_deg=0.0)))
+    assert any("outside [0, 90]" in p for p in changed(lambda m: m.pop("view")))  # no record: tip side only

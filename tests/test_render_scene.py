@@ -9,7 +9,9 @@ Mutants each check was seen to fail on (tried once each, reverted):
 - verify without the amodal-contains-visible check; with 1 - |amodal| / |visible| as the fraction;
   without the flag/status consistency check; without the key-point-on-mask check; without the
   occluded_by check: each fails the corruption test;
-- leaves placed without sliding in front of the berry: the draws test (a blade inside the fruit).
+- leaves placed without sliding in front of the berry: the draws test (a blade inside the fruit);
+- ``occluded_by`` naming the last occluder hit (or the first listed) instead of the nearest:
+  test_occluded_by_names_the_nearest_of_two_occluders_on_the_ray.
 Default shards stay byte-identical: tests/test_render_transfer_switches.py pins the default plan.
 """
 
@@ -149,6 +151,27 @@ def test_keypoint_status_from_ray_casts_names_the_occluder():
     assert st[0] == ("visible", None)
 
 
+def test_occluded_by_names_the_nearest_of_two_occluders_on_the_ray():
+    """A leaf in front of a neighbouring berry in front of the key point (and the other way round):
+    the label is the nearer one's kind, whichever comes first or last in the scene's list."""
+    berry = trimesh.creation.icosphere(subdivisions=3, radius=0.02)
+    R, t = np.eye(3), np.array([0.0, 0.0, 0.3])  # camera at z = -0.3 of the berry frame, looking at +z
+    front = np.array([[0.0, 0.0, -0.02]])  # on the berry, facing the camera
+
+    def leaf(z):  # a 2 cm square across the ray, at depth z
+        return ("leaf", np.array([[-0.01, -0.01, z], [0.01, -0.01, z], [0.01, 0.01, z], [-0.01, 0.01, z]]),
+                np.array([[0, 1, 2], [0, 2, 3]]))
+
+    def neighbour(z):  # a 1 cm berry centred on the ray at depth z
+        nb = trimesh.creation.icosphere(subdivisions=2, radius=0.01)
+        return ("berry", np.asarray(nb.vertices) + [0.0, 0.0, z], np.asarray(nb.faces))
+
+    for near, far, want in ((leaf(-0.15), neighbour(-0.07), "leaf"), (neighbour(-0.15), leaf(-0.07), "berry")):
+        for geo in ([near, far], [far, near]):
+            st = sc.keypoint_status(front, R, t, berry.vertices, berry.faces, 1e-3, geo)
+            assert st == [("occluded", want)], ([g[0] for g in geo], st)
+
+
 def test_on_the_theta_grid_no_camera_sees_the_top_through_its_stem(tmp_path):
     """Why ``occluded_by.top`` is never ``peduncle`` (docs/render.md, "Scene"): every planned camera
     (theta in [0, 90], aimed at the top-tip midpoint) is on the tip's side of the top's plane and
@@ -168,6 +191,38 @@ def test_on_the_theta_grid_no_camera_sees_the_top_through_its_stem(tmp_path):
         d = asset.top - c
         dist = np.linalg.norm(d)  # the ray goes on past the top, into the stem's far wall: hits beyond
         assert first_hits(c, d / dist, stem.vertices, stem.faces)[0] > dist, view.view_index
+
+
+def test_from_the_calyx_side_the_stem_hides_the_top_even_within_the_tolerance(tmp_path):
+    """Field cameras above a hanging berry (render.views, issue 22) look down at the calyx: the
+    stem's wall crosses the ray to the top 0.9-1.1 mm before it, inside the 1.2 mm visibility
+    tolerance of this 40 mm berry, while the fruit leaves the top in view. The label is
+    ``occluded`` by ``peduncle`` (the tolerance is for the fruit surface the top sits in, not for
+    occluders). Cameras below the berry never have the stem in front of the top. (Mutant seen
+    failing: the tolerance applied to occluders too, ``hit < dist - tolerance``: ``visible``.)"""
+    from straw3d.render.visibility import first_hits, keypoint_visibility
+
+    asset, v, f = _ellipsoid(tmp_path)
+    scene = {"enabled": True, "peduncle": {"enabled": True, "radius_m": [0.0009, 0.0009]}}
+    tol = RenderConfig().visibility_tolerance * np.linalg.norm(asset.top - asset.tip)
+    for elevation, above in (([10.0, 40.0], True), ([-40.0, -15.0], False)):
+        cfg = RenderConfig.from_dict({"scene": scene, "views": {"mode": "field", "count": 6,
+                                                                "elevation_deg": elevation}})
+        stem = sc.peduncle(RENDER_TEST_SEED, asset.id, asset.top, cfg)
+        geo = [("peduncle", stem.mesh.vertices, stem.mesh.faces)]
+        for view in plan_views(asset, cfg, RENDER_TEST_SEED, vertices=v):
+            R, t, c = view.camera.R, view.camera.t, view.camera.centre
+            assert (view.theta_deg < 0) == above
+            d = asset.top - c
+            dist = np.linalg.norm(d)
+            hit = first_hits(c, d / dist, stem.mesh.vertices, stem.mesh.faces)[0]
+            status = sc.keypoint_status(asset.top[None], R, t, v, f, tol, geo)[0]
+            if above:
+                assert keypoint_visibility(asset.top[None], R, t, v, f, tol)[0], view.view_index  # fruit: in view
+                assert dist - tol < hit < dist, (view.view_index, dist - hit)  # the stem just in front
+                assert status == ("occluded", "peduncle"), view.view_index
+            else:
+                assert hit > dist and status[1] is None, view.view_index
 
 
 # ---- real Blender: the independent per-pixel check ---------------------------------------------
@@ -219,6 +274,36 @@ def test_occlusion_labels_match_the_pixels_the_occluders_change(rendered_scene):
             assert flag == (status == "visible")
             checked[status] += 1
     assert checked["visible"] >= 2 and checked["occluded"] >= 1, checked
+
+
+@pytest.mark.blender
+def test_rendered_calyx_side_views_show_the_stem_where_the_top_is_labelled_hidden(sample_berry_dir):
+    """Two field views from above the YCB berry (render.views, issue 22), rendered with its stem
+    and without (same seeds, occluders seen by camera rays only, calyx not masked): the samples
+    verify, record their drawn elevation, azimuth and roll, have theta < 0, and the top -- which
+    the fruit leaves in view -- is labelled ``occluded`` by ``peduncle`` exactly where its pixel
+    shows the stem (it changes between the two renders). (Mutant seen failing: the tolerance
+    applied to occluders: the top labelled ``visible``, which verify flags as off the visible mask.)"""
+    from fixtures.render import SCENE_TEST_RENDER
+    from straw3d.berries.asset import load_berry
+    from straw3d.render.views import render_berry
+
+    base = {**SCENE_TEST_RENDER, "mask_calyx": False,
+            "views": {"mode": "field", "count": 2, "elevation_deg": [20.0, 35.0]}}
+    scene = {"enabled": True, "peduncle": {"enabled": True}, "leaves": {"count": [0, 0]},
+             "neighbours": {"count": [0, 0]}, "occluded_fraction": [0.0, 1.0], "occluder_lighting": False}
+    with_stem = render_berry(sample_berry_dir, RenderConfig.from_dict({**base, "scene": scene}), RENDER_TEST_SEED)
+    without = render_berry(sample_berry_dir, RenderConfig.from_dict(base), RENDER_TEST_SEED)
+    kp3d = load_berry(sample_berry_dir).keypoints_3d
+    for a, b in zip(with_stem, without):
+        assert check_sample(a, kp3d) == [] and check_sample(b, kp3d) == [], a.key
+        assert a.meta["view"] == b.meta["view"] and 20.0 <= a.meta["view"]["elevation_deg"] <= 35.0
+        assert a.meta["angles_deg"]["theta"] < 0 and a.meta["view"]["theta_sign"] == -1
+        assert b.meta["keypoints"]["top"][2] == 1  # the fruit leaves the top in view
+        u, v, flag = a.meta["keypoints"]["top"]
+        px = int(round(v)), int(round(u))
+        assert np.abs(a.rgb[px].astype(int) - b.rgb[px].astype(int)).max() > 0, a.key  # the stem is there
+        assert (a.meta["keypoint_status"]["top"], a.meta["occluded_by"]["top"], flag) == ("occluded", "peduncle", 0)
 
 
 # ---- verify flags corrupted labels ------------------------------------------------------------

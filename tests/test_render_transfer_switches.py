@@ -56,6 +56,11 @@ def test_defaults_plan_the_same_views_as_before(tmp_path):
     explicit = RenderConfig.from_dict({"background_random": False, "lighting": {"randomise": True}})
     assert _plan_hash(plan_views(asset, explicit, 1234, vertices=v)) == DEFAULT_PLAN_SHA256
     assert all(x.background == [0, 0, 0] for x in views)
+    # The views section (issue 22) at its default: the same grid, and no ``view`` record in a sample.
+    grid = RenderConfig.from_dict({"views": {"mode": "grid"}, "theta": {"start": 0.0, "stop": 90.0}})
+    assert grid.to_dict() == RenderConfig().to_dict()
+    assert _plan_hash(plan_views(asset, grid, 1234, vertices=v)) == DEFAULT_PLAN_SHA256
+    assert all(x.view is None for x in views)
 
 
 def test_fixed_lighting_and_random_background_change_only_themselves(tmp_path):

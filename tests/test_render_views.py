@@ -1,12 +1,20 @@
 """Render stage with real bpy: a few Cycles views of the sample berry, checked independently of
 the renderer's own annotation (mask vs. a numpy/OpenCV silhouette, key points vs. projection,
-the camera conversion vs. Blender's own projection)."""
+the camera conversion vs. Blender's own projection).
+
+Mutants rejected (tried once each, reverted): the stored key points 0.5 px, or 0.01 px, off on u
+(``views.annotate``): test_keypoints_equal_projected_3d_keypoints; ``verify.KEYPOINT_TOL_PX`` back at
+0.5 px: test_verify_flags_a_keypoint_a_hundredth_of_a_pixel_off; the principal point 0.01 px off in
+``opencv_to_blender``'s shift_x: test_opencv_to_blender_round_trip_against_bpy_projection."""
+
+import copy
 
 import cv2
 import numpy as np
 import pytest
 
 from fixtures.render import RENDER_TEST_SEED
+from straw3d.dataset.verify import check_sample
 from straw3d.errors import BerryError
 from straw3d.geometry.camera import project
 from straw3d.geometry.rotations import phi_from_keypoints, wrap_deg
@@ -16,6 +24,14 @@ from straw3d.processes import run_blender_script
 
 pytestmark = pytest.mark.blender
 
+# Stored key point vs. the 3D key point projected with the stored K, R, t: the same float64
+# computation (measured 0 px on these views; verify's single-point projection <= 1e-12 px over every
+# planned view up to 4096 px), so 1e-3 px, which also holds for float32 storage (half an ulp: 7.6e-6 px
+# at 256 px, 1.2e-4 px at 4096 px) and fails a 0.01 px shift (straw3d.dataset.verify.KEYPOINT_TOL_PX).
+KEYPOINT_TOL_PX = 1e-3
+# Blender's own projection of the probe points (float32 inside bpy) vs ours: measured <= 3.3e-4 px on
+# these 4 views x 42 points; 15x that still fails a 0.01 px error in the camera conversion.
+PROBE_TOL_PX = 5e-3
 META_FIELDS = {"format_version", "berry_id", "view_index", "image_size", "K", "R_obj2cam", "t_obj2cam",
                "keypoints", "angles_deg", "direction_cam", "seed", "lighting", "calyx_masked", "background"}
 
@@ -62,7 +78,19 @@ def test_keypoints_equal_projected_3d_keypoints(rendered_plain):
         uv, _ = project(np.array(m["K"]), np.array(m["R_obj2cam"]), np.array(m["t_obj2cam"]),
                         np.stack([r.asset.top, r.asset.tip]))
         stored = np.array([m["keypoints"]["top"][:2], m["keypoints"]["tip"][:2]])
-        assert np.abs(stored - uv).max() <= 0.5
+        assert np.abs(stored - uv).max() <= KEYPOINT_TOL_PX, s.key
+
+
+def test_verify_flags_a_keypoint_a_hundredth_of_a_pixel_off(rendered_plain):
+    """verify's projection check on real renders: clean as stored, a problem for 0.5 or 0.01 px on u."""
+    s = rendered_plain.samples[1]
+    kp3d = rendered_plain.asset.keypoints_3d
+    assert check_sample(s, kp3d) == []
+    for shift in (0.5, 0.01):
+        moved = copy.deepcopy(s)
+        moved.meta["keypoints"]["tip"][0] += shift
+        flagged = [p for p in check_sample(moved, kp3d) if p.startswith("keypoints.tip is") and "with K, R, t" in p]
+        assert flagged, shift
 
 
 def test_mask_equals_mesh_silhouette(rendered_plain):
@@ -116,7 +144,7 @@ def test_opencv_to_blender_round_trip_against_bpy_projection(rendered_plain):
     pts = r.info["probe_points"]
     for rec, v in zip(r.info["views"], r.views):
         ours, _ = project(v.camera.K, v.camera.R, v.camera.t, pts)
-        assert np.abs(np.array(rec["probe_uv"]) - ours).max() <= 0.05
+        assert np.abs(np.array(rec["probe_uv"]) - ours).max() <= PROBE_TOL_PX
 
 
 def test_composite_uses_configured_background():

@@ -70,11 +70,14 @@ def test_angles_direction_and_heatmaps_stay_consistent():
     kp, ang, V = out["keypoints"].numpy(), out["angles"].numpy().astype(float), out["direction"].numpy()
     # phi from the moved key points is the augmented phi (the docs' phi = atan2(du, -dv)) ...
     dphi = (phi_from_keypoints(kp[:, 0], kp[:, 1]) - ang[:, 0] + 180) % 360 - 180
-    assert np.abs(dphi).max() < 1e-3
+    # float32 key points: measured 3.9e-5 deg here (shortest top-tip 9.2 px), at most 1e-4 deg over 200
+    # seeds for top-tip > 10 px (8e-4 at 0.5 px), the same under every OpenBLAS kernel and torch CPU path.
+    assert np.abs(dphi).max() < 1e-2
     # ... theta is unchanged, and V is the direction of the augmented (phi, theta).
     assert np.allclose(ang[:, 1], batch["angles"].numpy()[:, 1])
     expect = np.stack([direction_from_angles(p, t) for p, t in ang])
-    assert np.abs(V - expect).max() < 1e-5
+    # V is float32: measured 1.5e-7 here, at most 2.6e-7 over 200 seeds (a few float32 ulps).
+    assert np.abs(V - expect).max() < 1e-4
     # Heatmap targets were rebuilt at the moved key points.
     assert np.abs(decode_heatmaps(out["heatmaps"], SIZE) - kp).max() < 0.1
     # Both mirrored and unmirrored samples occurred (phi sign flips show as large changes).

@@ -256,8 +256,8 @@ def test_table1_and_epsilon_equal_recomputations_from_the_per_view_predictions(e
             th = np.radians([r["theta_pred"][m] for r in rows])
             ph = np.radians(phi_pred)
             vp = np.stack([np.sin(ph) * np.cos(th), -np.cos(ph) * np.cos(th), -np.sin(th)], axis=1)
-        cos = np.sum(vp * V, 1) / np.linalg.norm(vp, axis=1) / np.linalg.norm(V, axis=1)
-        eps = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+        # atan2(|a x b|, a . b), not arccos of the cosine: that loses half the digits near 0 and 180 deg.
+        eps = np.degrees(np.arctan2(np.linalg.norm(np.cross(vp, V), axis=1), np.sum(vp * V, 1)))
         assert res["epsilon"][m]["median"] == pytest.approx(np.median(eps), abs=1e-6), m
         assert f"| {m} | {len(rows)} | {np.median(eps):.2f} | {np.mean(eps):.2f} | {np.std(eps):.2f} |" in md, m
 

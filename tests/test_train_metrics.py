@@ -111,3 +111,71 @@ def test_error_vs_confidence_breaks_ties_by_input_order():
     Mutant rejected: descending order by reversing an ascending sort (30 % -> [9])."""
     c = metrics.error_vs_confidence([1, 9, 5, 7], [0.5, 0.5, 0.2, float("nan")], percents=(30, 40, 100))
     assert [(p["n"], p["median"]) for p in c] == [(1, 1.0), (2, 5.0), (3, 5.0)]
+
+
+# ---- the calyx side (issue 22): what the paper's metrics compare for theta < 0 ----------------
+
+def test_a_calyx_side_view_is_scored_against_its_folded_theta_and_direction():
+    """Worked example (docs/conventions.md, "Folded theta"): a berry at phi 20, theta -30 (tip
+    away from the camera). Its key point and contour distances are those of theta +30, which is
+    what the numerical formula and the theta regressor predict (theta in [0, 90]); scored folded,
+    a perfect theta_hat = 30 gives epsilon 0 and theta_hat = 25 gives 5, not the 60 and 55 of
+    the unfolded ground truth. On theta >= 0 nothing changes. Mutants rejected: epsilon against
+    the signed V_gt (60 instead of 0); |theta| not taken (phi_defined(-90) True)."""
+    from straw3d.geometry.rotations import angular_error_deg, direction_from_angles
+
+    v_gt = direction_from_angles(20.0, -30.0)
+    assert v_gt[2] == pytest.approx(0.5)  # V_z = -sin(theta) > 0: the tip points away
+    top, tip = np.array([100.0, 100.0]), np.array([100.0, 100.0]) + 40 * np.array([np.sin(np.radians(20)),
+                                                                                   -np.cos(np.radians(20))])
+    pred = metrics.direction_from_keypoints_theta(np.array([[top, tip]] * 2), [30.0, 25.0])
+    assert angular_error_deg(pred, v_gt) == pytest.approx([60.0, 55.0], abs=1e-9)  # unfolded
+    assert metrics.orientation_errors(pred, [v_gt, v_gt]) == pytest.approx([0.0, 5.0], abs=1e-9)
+    assert metrics.paper_theta([-30.0, 0.0, 45.0, -90.0]).tolist() == [30.0, 0.0, 45.0, 90.0]
+    tip_side = direction_from_angles(20.0, 30.0)
+    assert metrics.orientation_errors(pred, [tip_side, tip_side]) == pytest.approx([0.0, 5.0], abs=1e-9)
+    assert metrics.phi_defined([-89.0, -90.0, -89.99999]).tolist() == [True, False, False]
+
+
+def _pose_sample(key, phi, theta):
+    from straw3d.dataset.sample import Sample
+    from straw3d.geometry.rotations import direction_from_angles
+
+    mask = np.zeros((32, 32), np.uint8)
+    mask[8:24, 10:22] = 255
+    meta = {"berry_id": key.split("__")[0], "view_index": int(key.split("__")[1]),
+            "keypoints": {"top": [16.0, 9.0, 1], "tip": [16.0, 23.0, 1]},
+            "angles_deg": {"phi": phi, "theta": theta, "yaw": 0.0},
+            "direction_cam": direction_from_angles(phi, theta).tolist()}
+    return Sample(key, np.zeros((32, 32, 3), np.uint8), mask, meta)
+
+
+def test_evaluation_and_training_targets_use_the_folded_theta(monkeypatch):
+    """The evaluation's ground truth (its per-view ``theta_gt``, the calibration's theta) and the
+    training targets of the theta regressor and the baseline are the folded ones; ``V_gt`` keeps
+    its sign. Mutants rejected: the signed theta in ``_load_test`` (theta_gt -30), the theta
+    regressor taught the signed theta (loss (60 deg)^2 for a perfect folded prediction), the
+    baseline taught the signed direction."""
+    import torch
+
+    from straw3d.train import evaluate, trainer
+
+    samples = [_pose_sample("b__000", 180.0, -30.0), _pose_sample("b__001", 180.0, 30.0)]
+    monkeypatch.setattr(evaluate, "iter_samples", lambda *a, **k: iter(samples))
+    test = evaluate._load_test("unused", ["b"])
+    assert test["theta"].tolist() == [30.0, 30.0] and test["V"][0, 2] > 0
+    assert evaluate._calibration_features("unused", ["b"])[1].tolist() == [30.0, 30.0]
+    folded = metrics.direction_from_keypoints_theta(test["kp"], [30.0, 30.0])
+    rows = evaluate._rows(test, 0, test["kp"], np.zeros((2, 2)), {"m": np.array([30.0, 30.0])}, {"m": folded})
+    assert [r["theta_gt"] for r in rows] == [30.0, 30.0] and rows[0]["V_gt"][2] > 0
+    # V_gt comes back from the sample as float32: 4.5e-7 deg from the float64 folded direction here, under
+    # every OpenBLAS kernel (float32 rounding of a unit vector: up to 2.8e-6 deg), far under the 60 deg mutant.
+    assert [r["epsilon"]["m"] for r in rows] == pytest.approx([0.0, 0.0], abs=1e-3)
+
+    batch = {"angles": torch.tensor([[180.0, -30.0], [180.0, 30.0]]), "image": torch.zeros(2, 3, 8, 8),
+             "direction": torch.from_numpy(test["V"]).float(), "keypoints": torch.zeros(2, 2, 2),
+             "image_size": torch.full((2,), 8.0)}
+    theta_model = lambda image, kp: torch.full((2,), np.radians(30.0))  # noqa: E731
+    assert trainer.step_loss("theta", theta_model, batch, {"keypoint_jitter_px": 0.0}, None).item() < 1e-12
+    baseline = lambda image: torch.from_numpy(folded).float()  # noqa: E731
+    assert trainer.step_loss("baseline", baseline, batch, {}, None).item() < 1e-12

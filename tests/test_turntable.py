@@ -80,6 +80,8 @@ def test_refinement_pins_a_badly_posed_photo_to_its_ring():
     out = turntable.refine_with_turntable(start, Xs, oc, op, uv)
     assert out.accepted, out.reason
     rep = compare_cameras(out.result.cameras, truth)
+    # Measured 0.078 % and 0.074 deg, alike to 1e-12 under the four OpenBLAS kernels; over _session seeds
+    # 1-20 (the same 6 deg / 1.5 cm error on photo 5) up to 0.13 % and 0.080 deg.
     assert rep["centre_error_rel_max"] < 0.002, rep
     assert rep["rotation_error_deg_max"] < 0.1, rep
     assert out.result.reprojection_error_px < 0.5  # the noise is 0.3 px per axis

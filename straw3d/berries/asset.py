@@ -154,11 +154,13 @@ def _keypoint(raw, name: str, path: Path) -> np.ndarray:
     return v
 
 
-MATERIAL_KEYS = {"normal_map", "normal_strength", "subsurface_weight", "subsurface_radius", "subsurface_scale_m"}
+MATERIAL_KEYS = {"normal_map", "normal_strength", "subsurface_weight", "subsurface_radius", "subsurface_scale_m",
+                 "roughness", "specular"}
 
 
 def _material(raw, root: Path, path: Path) -> dict | None:
-    """The optional ``material`` section: normal map file, its strength, subsurface scattering."""
+    """The optional ``material`` section: normal map file, its strength, subsurface scattering,
+    the skin's own roughness and specular level (synth-berries --roughness/--specular)."""
     if raw is None:
         return None
     if not isinstance(raw, dict) or set(raw) - MATERIAL_KEYS:
@@ -168,7 +170,7 @@ def _material(raw, root: Path, path: Path) -> dict | None:
     if nm is not None and ("/" in str(nm) or not (root / str(nm)).is_file()):
         raise InputError(root / str(nm), "normal map named in berry.yaml is missing", field="material.normal_map")
     for key, lo, hi in (("normal_strength", 0.0, 10.0), ("subsurface_weight", 0.0, 1.0),
-                        ("subsurface_scale_m", 0.0, 0.1)):
+                        ("subsurface_scale_m", 0.0, 0.1), ("roughness", 0.0, 1.0), ("specular", 0.0, 1.0)):
         v = raw.get(key)
         if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool) and lo <= v <= hi):
             raise InputError(path, f"expected a number in [{lo}, {hi}], got {v!r}", field=f"material.{key}")

@@ -26,6 +26,7 @@ from straw3d import atomic, seeds
 from straw3d.berries import frame
 from straw3d.berries.asset import BerryAsset, load_berry, validate_id, write_berry_yaml
 from straw3d.berries.mesh_io import vertex_normals, write_obj
+from straw3d.berries.synth_options import DEFAULT_FAMILIES, SynthOptions, as_options
 from straw3d.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -37,8 +38,10 @@ BODY_FACE_SHARE = 0.88
 SYNTH_VERSION = 1  # the default generator; its output is kept as it was for existing seeds
 VERSIONS = (1, 2)
 # Version 2 (``synth-berries --version 2``): cultivar shape families, ripeness stages with the
-# colour gradient of a ripening berry, achene pits as a normal map, subsurface scattering.
-FAMILIES = ("conic", "wedge", "globose", "elongated")
+# colour gradient of a ripening berry, achene pits as a normal map, subsurface scattering. FAMILIES
+# are drawn uniformly unless options choose a mix (synth_options.SHAPE_FAMILIES adds "heart" and
+# "wide", drawn only when chosen).
+FAMILIES = DEFAULT_FAMILIES
 
 
 @dataclass
@@ -78,6 +81,8 @@ class BerryShape:
     pit_depth_m: float | None = None  # achene pit depth (normal map)
     subsurface_weight: float | None = None
     subsurface_scale_m: float | None = None
+    # Set only by options (synth_options; None keeps v2's texture byte for byte).
+    achene_contrast: float | None = None  # 1: v2's painted seeds and pits, 0: skin-coloured
 
 
 def sample_shape(rng: np.random.Generator, ripe: bool) -> BerryShape:
@@ -108,30 +113,55 @@ def sample_shape(rng: np.random.Generator, ripe: bool) -> BerryShape:
 
 # Per family: (width_ratio, shoulder_t, shoulder_exp, tip_p, tip_q, flatten) ranges. Conic: the
 # common cultivar shape, a cone with rounded shoulders; wedge: broad flat shoulders, flattened
-# cross-section; globose: nearly round, blunt tip; elongated: long and narrow.
+# cross-section; globose: nearly round, blunt tip; elongated: long and narrow. Drawn only when
+# options choose them: heart, high rounded shoulders round a deep stem cavity (the dimple drawn
+# below, times HEART_DIMPLE) over straight sides to a pointed tip; wide, wider than long (width
+# ratio above 1.12, so width / length > 1 whatever the lobes do), shoulders low, tip blunt.
 _FAMILY_RANGES = {
     "conic": ((0.74, 0.92), (0.2, 0.32), (0.35, 0.55), (1.6, 2.2), (0.75, 0.95), (0.92, 1.0)),
     "wedge": ((0.92, 1.12), (0.12, 0.22), (0.22, 0.38), (1.3, 1.8), (0.82, 1.0), (0.72, 0.86)),
     "globose": ((0.95, 1.12), (0.36, 0.5), (0.45, 0.7), (2.0, 2.8), (0.45, 0.62), (0.94, 1.0)),
     "elongated": ((0.52, 0.7), (0.18, 0.3), (0.35, 0.55), (1.4, 2.0), (0.6, 0.85), (0.9, 1.0)),
+    "heart": ((0.95, 1.1), (0.2, 0.3), (0.6, 0.85), (1.1, 1.45), (0.9, 1.0), (0.86, 0.96)),
+    "wide": ((1.12, 1.32), (0.28, 0.42), (0.4, 0.65), (1.8, 2.6), (0.5, 0.75), (0.86, 0.98)),
 }
+# A low-contrast achene's pit shade (synth_options achene_contrast): the share of v2's pit colour
+# at the rim for contrast 1 (v2 paints 0.5 over the whole pit); set with FIELD_LOOK's contrast so
+# the shade matches the YCB scan's (docs/berry_asset.md "Field-like berries").
+DIMPLE_SHADE = 0.3
+HEART_DIMPLE = 1.8  # a heart's stem cavity, times the drawn dimple
+WIDE_LENGTH = 0.88  # wide berries are short, times the drawn length
 
 
-def sample_shape_v2(rng: np.random.Generator) -> BerryShape:
-    """Version 2: a shape family and a ripeness stage, then every parameter, all from ``rng``."""
+def _pick(rng: np.random.Generator, weights: dict) -> str:
+    """One name of ``weights`` (name -> weight, sum 1) drawn with those probabilities."""
+    names = list(weights)
+    cum = np.cumsum([weights[n] for n in names])
+    return names[min(int(np.searchsorted(cum, rng.uniform() * cum[-1], side="right")), len(names) - 1)]
+
+
+def sample_shape_v2(rng: np.random.Generator, options: SynthOptions | None = None) -> BerryShape:
+    """Version 2: a shape family and a ripeness stage, then every parameter, all from ``rng``.
+
+    ``options`` (synth_options) choose the family and stage mix, the skin and the achene
+    contrast; without them (or with none set) the draw is version 2's own, number for number.
+    """
     from straw3d.berries.synth_skin import STAGES, stage_colours
 
+    opts = options or SynthOptions()
     u = rng.uniform
-    family = FAMILIES[int(rng.integers(len(FAMILIES)))]
-    stage = list(STAGES)[int(rng.integers(len(STAGES)))]
+    family = FAMILIES[int(rng.integers(len(FAMILIES)))] if opts.shapes is None else _pick(rng, opts.shapes)
+    stage = list(STAGES)[int(rng.integers(len(STAGES)))] if opts.ripeness is None else _pick(rng, opts.ripeness)
     ripe = STAGES[stage][4]
     wr, st, se, tp, tq, fl = (u(*r) for r in _FAMILY_RANGES[family])
     length = u(0.03, 0.052) if ripe else u(0.022, 0.045)
     if family == "elongated":
         length *= 1.12
-    colours = stage_colours(stage, rng)
+    elif family == "wide":
+        length *= WIDE_LENGTH
+    colours = stage_colours(stage, rng, skin=opts.skin)
     calyx = (u(0.15, 0.3), u(0.4, 0.58), u(0.1, 0.2))
-    return BerryShape(
+    shape = BerryShape(
         ripe=ripe, length=length, width_ratio=wr, shoulder_t=st, shoulder_exp=se, tip_p=tp, tip_q=tq,
         dimple=u(0.0006, 0.0022), lobe2=u(0.0, 0.05), lobe2_phase=u(0, 2 * np.pi), lobe3=u(0.0, 0.035),
         lobe3_phase=u(0, 2 * np.pi), bend=u(-0.04, 0.04), n_sepals=int(rng.integers(5, 11)),
@@ -141,8 +171,11 @@ def sample_shape_v2(rng: np.random.Generator) -> BerryShape:
         calyx_rgb=tuple(map(float, calyx)), family=family, stage=stage, flatten=fl,
         transition_s=colours["transition_s"], transition_w=colours["transition_w"],
         pit_depth_m=u(0.0002, 0.00045), subsurface_weight=u(0.12, 0.3) if ripe else u(0.05, 0.15),
-        subsurface_scale_m=u(0.0015, 0.004),
+        subsurface_scale_m=u(0.0015, 0.004), achene_contrast=opts.achene_contrast,
     )
+    if family == "heart":
+        shape.dimple *= HEART_DIMPLE
+    return shape
 
 
 def _profile(shape: BerryShape, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -333,7 +366,7 @@ def paint_texture(shape: BerryShape, info: dict, px: int, rng: np.random.Generat
     img = np.clip(body * (1 + mottle[..., None]), 0, 1)
     # Achenes on a golden-angle spiral, uniform in surface area.
     s_r, rad_r = info["s_rings"], info["radius_rings"]
-    meridian = _meridian_length(shape)
+    meridian = meridian_length(shape)
     area_density = np.concatenate([[0.0], np.cumsum(np.diff(s_r) * 0.5 * (rad_r[1:] + rad_r[:-1]))])
     area_density /= area_density[-1]
     total_area = 2 * np.pi * float(np.sum(np.diff(s_r) * meridian * 0.5 * (rad_r[1:] + rad_r[:-1])))
@@ -359,8 +392,11 @@ def paint_texture(shape: BerryShape, info: dict, px: int, rng: np.random.Generat
         d2 = dy**2 + dx**2
         xw = xs % W
         patch = img[np.ix_(ys, xw)]
-        patch = np.where((d2 <= 1.0)[..., None], 0.5 * patch + 0.5 * pit, patch)
-        patch = np.where((d2 <= 0.3)[..., None], np.array(shape.achene_rgb), patch)
+        if shape.achene_contrast is None:  # v2's (and v1's) painted pit and seed, as they were
+            patch = np.where((d2 <= 1.0)[..., None], 0.5 * patch + 0.5 * pit, patch)
+            patch = np.where((d2 <= 0.3)[..., None], np.array(shape.achene_rgb), patch)
+        else:
+            patch = _achene_dimple(patch, d2, pit, np.array(shape.achene_rgb), shape.achene_contrast)
         img[np.ix_(ys, xw)] = patch
         if height is not None:
             from straw3d.berries.synth_skin import pit_height
@@ -379,7 +415,19 @@ def paint_texture(shape: BerryShape, info: dict, px: int, rng: np.random.Generat
     return (np.clip(full, 0, 1) * 255 + 0.5).astype(np.uint8)
 
 
-def _meridian_length(shape: BerryShape) -> float:
+def _achene_dimple(patch: np.ndarray, d2: np.ndarray, pit: np.ndarray, achene: np.ndarray, c: float) -> np.ndarray:
+    """A low-contrast achene: a soft seed blended into the skin with weight ``c`` at its centre
+    (1: the seed's own colour, as v2 paints it) in a shaded ring (the pit's rim, DIMPLE_SHADE x
+    ``c`` of v2's pit colour), so with a low ``c`` the achene reads as a dimple (the normal map's
+    pit) holding a seed close to the skin's colour."""
+    seed = np.sqrt(np.clip(1.0 - d2 / 0.3, 0.0, 1.0))[..., None]
+    ring = DIMPLE_SHADE * c * np.sqrt(np.clip(1.0 - d2, 0.0, 1.0))[..., None] * (1.0 - seed)
+    patch = patch * (1.0 - ring) + ring * pit
+    return patch * (1.0 - c * seed) + c * seed * achene
+
+
+def meridian_length(shape: BerryShape) -> float:
+    """The body's profile length from the top pole to the tip pole (metres)."""
     t = np.linspace(0, 1, 4001)
     r, y = _profile(shape, t)
     rad = 0.5 * shape.length * shape.width_ratio * r
@@ -392,23 +440,50 @@ def _normal_map(shape: BerryShape, info: dict, px: int, height: np.ndarray) -> n
     rad = np.maximum(np.interp(s, info["s_rings"], info["radius_rings"]), 1e-4)
     from straw3d.berries.synth_skin import normal_map
 
-    return normal_map(height, 2 * np.pi * rad / px, _meridian_length(shape) / body_rows, px)
+    return normal_map(height, 2 * np.pi * rad / px, meridian_length(shape) / body_rows, px)
+
+
+def _check_version(version, opts: SynthOptions, where) -> None:
+    if version not in VERSIONS:
+        raise InputError(where, f"synth version must be one of {VERSIONS}, got {version!r}", field="version")
+    if version == 1 and not opts.is_default():
+        raise InputError(where, f"options {sorted(opts.record())} need version 2 (synth-berries --version 2); "
+                                f"version 1 has none", field="version")
+
+
+def draw_shape(seed: int, ripe: bool, version: int = SYNTH_VERSION,
+               options=None) -> tuple[BerryShape, np.random.Generator]:
+    """The parameters of the berry ``seed`` draws (no mesh, no texture), and the generator left
+    where the texture's draws start: exactly what :func:`synth_berry` draws first."""
+    opts = as_options(options)
+    _check_version(version, opts, None)
+    rng = np.random.default_rng(seed)
+    return (sample_shape(rng, ripe) if version == 1 else sample_shape_v2(rng, opts)), rng
+
+
+def population_shapes(n: int, seed: int, version: int = SYNTH_VERSION, options=None) -> list[BerryShape]:
+    """The parameters of berries 0..n-1 of ``synth_berries(n, ..., seed, version, options)``,
+    drawn without meshing or painting them (as cheap as the draw itself)."""
+    return [draw_shape(seeds.derive_seed(seed, "synth", i), ripe=(i % 2 == 1), version=version, options=options)[0]
+            for i in range(n)]
 
 
 def synth_berry(berry_id: str, out_dir, seed: int, ripe: bool, faces: int = 4000, texture_px: int = 512,
-                overwrite: bool = False, population: dict | None = None, version: int = SYNTH_VERSION) -> BerryAsset:
+                overwrite: bool = False, population: dict | None = None, version: int = SYNTH_VERSION,
+                options=None) -> BerryAsset:
     """One procedural berry ``out_dir/<berry_id>/`` drawn from ``seed``.
 
     Version 1 draws its colours from ``ripe``; version 2 draws its shape family and ripeness stage
     (``ripe`` is ignored) and adds a normal map of the achene pits and subsurface scattering.
+    ``options`` (version 2 only; synth_options): the ripeness and shape mix, the skin, the
+    achenes' contrast and the skin's gloss; none set draws exactly what version 2 draws.
     """
     from PIL import Image
 
     validate_id(berry_id, out_dir)
-    if version not in VERSIONS:
-        raise InputError(out_dir, f"synth version must be one of {VERSIONS}, got {version!r}", field="version")
-    rng = np.random.default_rng(seed)
-    shape = sample_shape(rng, ripe) if version == 1 else sample_shape_v2(rng)
+    opts = as_options(options)
+    _check_version(version, opts, out_dir)
+    shape, rng = draw_shape(seed, ripe, version, opts)
     V, F, UV, calyx, top, tip, info = build_mesh(shape, faces)
     body = F[: info["body_faces"]]
     com, method, volume = frame.centre_of_mass(V, body)
@@ -426,6 +501,10 @@ def synth_berry(berry_id: str, out_dir, seed: int, ripe: bool, faces: int = 4000
                     "subsurface_weight": round(float(shape.subsurface_weight), 4),
                     "subsurface_radius": [1.0, 0.35, 0.22],  # red light travels furthest in the flesh
                     "subsurface_scale_m": round(float(shape.subsurface_scale_m), 6)}
+        if opts.roughness is not None:  # the skin's gloss, only when chosen (else render.roughness)
+            material["roughness"] = opts.roughness
+        if opts.specular is not None:
+            material["specular"] = opts.specular
     out = Path(out_dir) / berry_id
     with atomic.atomic_dir(out, overwrite=overwrite) as tmp:
         Image.fromarray(texture).save(tmp / "texture.png", optimize=False)
@@ -441,6 +520,7 @@ def synth_berry(berry_id: str, out_dir, seed: int, ripe: bool, faces: int = 4000
             material=material,
             extra={
                 "synth": {"version": int(version), "seed": int(seed), **(population or {}),
+                          **({"options": opts.record()} if opts.record() else {}),
                           "params": _rounded(params)},
                 "stats": {"vertices": int(len(Vb)), "faces": int(len(F)), "body_faces": info["body_faces"],
                           "length_m": round(float(np.linalg.norm(top_b - tip_b)), 6),
@@ -477,9 +557,12 @@ def _rounded(d):
 
 
 def synth_berries(n: int, out_dir, seed: int, faces: int = 4000, texture_px: int = 512,
-                  overwrite: bool = False, version: int = SYNTH_VERSION) -> list[BerryAsset]:
+                  overwrite: bool = False, version: int = SYNTH_VERSION, options=None) -> list[BerryAsset]:
     """``n`` procedural berries ``out_dir/synth_s<seed>_<i>/``, alternately unripe and ripe
-    (version 2: ``synth2_s<seed>_<i>/``, shape family and ripeness stage drawn per berry).
+    (version 2: ``synth2_s<seed>_<i>/``, shape family and ripeness stage drawn per berry;
+    ``options``: :class:`~straw3d.berries.synth_options.SynthOptions` or a mapping of
+    :func:`~straw3d.berries.synth_options.synth_options` keywords, version 2 only, recorded in
+    each berry.yaml as ``synth.options``).
 
     Berry i draws everything from ``derive_seed(seed, "synth", i)`` (recorded in its
     berry.yaml), so berry i is the same whatever ``n`` is. A berry folder that already holds the
@@ -493,8 +576,8 @@ def synth_berries(n: int, out_dir, seed: int, faces: int = 4000, texture_px: int
         raise InputError(out_dir, f"faces must be 300..200000, got {faces}", field="faces")
     if not 64 <= texture_px <= 8192:
         raise InputError(out_dir, f"texture_px must be 64..8192, got {texture_px}", field="texture_px")
-    if version not in VERSIONS:
-        raise InputError(out_dir, f"synth version must be one of {VERSIONS}, got {version!r}", field="version")
+    opts = as_options(options, source=out_dir)
+    _check_version(version, opts, out_dir)
     out_dir = Path(out_dir)
     plan = []
     prefix = "synth" if version == 1 else f"synth{version}"
@@ -503,13 +586,15 @@ def synth_berries(n: int, out_dir, seed: int, faces: int = 4000, texture_px: int
         population = {"population_seed": int(seed), "index": i, "faces_requested": int(faces),
                       "texture_px": int(texture_px)}
         s = seeds.derive_seed(seed, "synth", i)
-        done = None if overwrite else _existing(out_dir / berry_id, dict(population, seed=s, version=version))
+        # A berry made without options has no synth.options (None), as before they existed.
+        want = dict(population, seed=s, version=version, options=opts.record())
+        done = None if overwrite else _existing(out_dir / berry_id, want)
         plan.append((berry_id, s, population, done))
     assets = []
     for i, (berry_id, s, population, done) in enumerate(plan):
         if done is None:
             done = synth_berry(berry_id, out_dir, s, ripe=(i % 2 == 1), faces=faces, texture_px=texture_px,
-                               overwrite=overwrite, population=population, version=version)
+                               overwrite=overwrite, population=population, version=version, options=opts)
             log.info("synthetic berry %s (%s)", berry_id, done.ripeness)
         assets.append(done)
     return assets

@@ -22,10 +22,22 @@ STAGES = {
     "dark": ((0.56, 0.05, 0.07), (0.44, 0.03, 0.06), (0.62, 0.40, 0.18), 0.20, True),
 }
 
+# Skins (``synth-berries --skin``): "v2", the stage colours above; "field", the ripe stage's
+# shoulder, tip and seed colours measured on a real ripe berry (the YCB 012 scan's texture,
+# straw3d.berries.skin_stats; docs/berry_asset.md "Field-like berries"), every other stage as in v2.
+SKINS = ("v2", "field")
+FIELD_STAGES = {
+    # CIELAB of the scan's skin background (seeds and pits filtered out) at s 0.15-0.35 and
+    # 0.75-1: (35.1, 53.5, 34.2) and (36.5, 55.6, 35.0); its seeds: the background + (8.3, -4.8, -10.4).
+    "ripe": ((0.637, 0.100, 0.122), (0.663, 0.099, 0.129), (0.722, 0.240, 0.264), 0.25, True),
+}
 
-def stage_colours(stage: str, rng: np.random.Generator) -> dict:
-    """One berry's colours for ``stage``, each channel jittered by a few percent."""
-    shoulder, tip, achene, s0, _ = STAGES[stage]
+
+def stage_colours(stage: str, rng: np.random.Generator, skin: str | None = None) -> dict:
+    """One berry's colours for ``stage`` (``skin``: one of SKINS; None is "v2"), each channel
+    jittered by a few percent."""
+    table = FIELD_STAGES if skin == "field" and stage in FIELD_STAGES else STAGES
+    shoulder, tip, achene, s0, _ = table[stage]
     j = lambda c, a: tuple(float(np.clip(x + rng.uniform(-a, a), 0, 1)) for x in c)  # noqa: E731
     return {"top_rgb": j(shoulder, 0.04), "body_rgb": j(tip, 0.04), "achene_rgb": j(achene, 0.05),
             "transition_s": float(np.clip(s0 + rng.uniform(-0.1, 0.1), 0.05, 0.95)),

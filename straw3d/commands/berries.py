@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 
+from straw3d.berries.synth_options import LOOKS, RIPENESS_STAGES, SHAPE_FAMILIES
+from straw3d.berries.synth_skin import SKINS
 from straw3d.errors import InputError
 
 
@@ -53,6 +55,28 @@ def register(subparsers) -> None:
     s.add_argument("--faces", type=int, default=4000, help="approximate faces per berry (fruit body + calyx)")
     s.add_argument("--texture-px", type=int, default=512, help="texture image size")
     s.add_argument("--overwrite", action="store_true")
+    v2 = s.add_argument_group(
+        "version 2 options", "each left out keeps version 2's own draw (the same berries as before these options); "
+                             "docs/berry_asset.md")
+    v2.add_argument("--ripeness", metavar="STAGE=W,...",
+                    help=f"ripeness mix, weights over {', '.join(RIPENESS_STAGES)} (e.g. ripe=0.8,turning=0.2; "
+                         f"a bare name weighs 1; default: all six equally)")
+    v2.add_argument("--shapes", metavar="FAMILY=W,...",
+                    help=f"shape mix, weights over {', '.join(SHAPE_FAMILIES)} (heart: broad rounded shoulders, "
+                         f"pointed tip; wide: wider than long; default: the first four equally)")
+    v2.add_argument("--achene-contrast", type=float, metavar="C",
+                    help="achenes as low-contrast dimples: seed colour and pit shade blended into the skin with "
+                         "weight C in [0, 1] (default: v2's painted seeds and pits)")
+    v2.add_argument("--skin", help=f"skin colours: {' | '.join(SKINS)} (field: the ripe stage's colours measured "
+                                   f"on a real ripe berry; default v2)")
+    v2.add_argument("--roughness", type=float, metavar="R",
+                    help="the skin's own Principled roughness in [0, 1] (berry.yaml material.roughness; higher is "
+                         "less glossy; default: the render config's)")
+    v2.add_argument("--specular", type=float, metavar="S",
+                    help="the skin's Specular IOR Level in [0, 1] (material.specular; lower is less waxy; default 0.5)")
+    v2.add_argument("--look", help=f"a preset: {' | '.join(LOOKS)} (field: ripe only; conic, heart and wide; the "
+                                   f"field skin; contrast, roughness and specular of real fruit); options given "
+                                   f"beside it win")
     s.set_defaults(func=_synth_berries)
 
 
@@ -77,11 +101,18 @@ def _import_mesh(args) -> int:
 
 def _synth_berries(args) -> int:
     from straw3d.berries.synth import synth_berries
+    from straw3d.berries.synth_options import synth_options
 
     if args.n < 1:
         raise InputError(None, f"N must be at least 1, got {args.n}", field="n")
+    options = synth_options(args.ripeness, args.shapes, args.achene_contrast, args.skin, args.roughness,
+                            args.specular, args.look, prefix="--")
+    if args.version == 1 and not options.is_default():
+        given = [f"--{k.replace('_', '-')}" for k in ("ripeness", "shapes", "achene_contrast", "skin", "roughness",
+                                                       "specular", "look") if getattr(args, k) is not None]
+        raise InputError(None, f"{', '.join(given)} need --version 2 (version 1 has no options)", field="--version")
     assets = synth_berries(args.n, args.out, args.seed, faces=args.faces, texture_px=args.texture_px,
-                           overwrite=args.overwrite, version=args.version)
+                           overwrite=args.overwrite, version=args.version, options=options)
     ripe = sum(a.ripeness == "ripe" for a in assets)
     print(f"{len(assets)} synthetic berries ({ripe} ripe, {len(assets) - ripe} unripe) -> {args.out}")
     return 0

@@ -31,8 +31,11 @@ def register(subparsers) -> None:
     i.add_argument("inputs", nargs="+", metavar="FILES_OR_DIR",
                    help="COCO/LabelMe JSON files or folders of them; for YOLO the dataset YAML (+ label files/folders)")
     i.add_argument("--format", required=True, choices=["coco", "labelme", "yolo"], dest="fmt")
-    i.add_argument("--top", required=True, help="the top (stem) key point: its label name or 0-based point index")
-    i.add_argument("--tip", required=True, help="the tip key point: its label name or 0-based point index")
+    which = ("a point label (LabelMe), a key point name (COCO; YOLO with kpt_names), or index:N for the N-th point, "
+             "0-based. A number is a label first: LabelMe files often label points '1'..'5', and --top 2 then means "
+             "the point labelled '2'. YOLO-pose has no labels: there a bare number is the index, as is index:N")
+    i.add_argument("--top", required=True, help=f"the top (stem) key point: {which}")
+    i.add_argument("--tip", required=True, help="the tip key point, as --top")
     i.add_argument("--out", required=True, help="the dataset folder to write")
     i.add_argument("--images", default=None, metavar="DIR", help="where the photos are, when the annotation "
                    "files do not carry or point at them")
@@ -105,6 +108,9 @@ def _import_annotations(args) -> int:
     card = write_dataset_card(res["dataset"])
     print(f"{res['dataset']}: {res['n_samples']} berries from {res['n_photos']} photos, {res['n_masked']} masked "
           f"(key points only: no 3D ground truth); card {card}")
+    if any(res["n_absent"].values()):
+        print("not labelled, imported as absent (manifest.json extra.n_absent): "
+              + ", ".join(f"{n} {name}" for name, n in res["n_absent"].items() if n))
     if res["skipped"]:
         reasons = Counter(s["reason"].split(":")[0] for s in res["skipped"])
         print(f"skipped {len(res['skipped'])} (manifest.json extra.skipped): "

@@ -25,6 +25,13 @@ def _floats(text: str) -> tuple[float, ...]:
         raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
 
 
+def _distortion(text: str) -> tuple[float, ...]:
+    values = _floats(text)
+    if len(values) not in (1, 2, 4):
+        raise argparse.ArgumentTypeError(f"expected k1, k1,k2 or k1,k2,p1,p2 (OpenCV), got {text!r}")
+    return values
+
+
 def register(subparsers) -> None:
     c = subparsers.add_parser(
         "capture", help="render a virtual turntable photo session of a mesh (photos + ground truth)",
@@ -49,6 +56,11 @@ def register(subparsers) -> None:
     c.add_argument("--board", default=None, metavar="SPEC",
                    help="lay a ChArUco board under the fruit, turning with it (add-berry --board's spec, e.g. "
                         "squares=12x12,square=15,marker=11,dict=DICT_4X4_100); default: none")
+    c.add_argument("--distortion", type=_distortion, default=None, metavar="K1[,K2[,P1,P2]]",
+                   help="photograph through a lens with OpenCV's radial/tangential distortion (k1, k2, p1, p2 "
+                        "about the principal point; COLMAP's SIMPLE_RADIAL k is k1), e.g. --distortion=-0.1,0.01 (with "
+                        "'=' when the list starts with a minus); recorded in ground_truth/cameras.json "
+                        "(\"distortion\"); default: a pinhole")
     c.add_argument("--overwrite", action="store_true")
     c.set_defaults(func=_capture)
 
@@ -119,7 +131,7 @@ def _capture(args) -> int:
 
     s = capture(args.mesh, args.out, plan, background=args.background, samples=args.samples,
                 threads=args.threads or None, overwrite=args.overwrite, device=args.device,
-                board=parse_board(args.board))
+                board=parse_board(args.board), distortion=args.distortion)
     print(f"{s['photos']} photos in {s['out_dir']} ({s['total_s']:.0f} s); ground truth in "
           f"{s['out_dir']}/ground_truth/")
     return 0

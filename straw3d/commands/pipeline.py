@@ -27,10 +27,14 @@ def register(subparsers) -> None:
     p.add_argument("--retries", type=int, help="extra attempts for a failed berry (default 1)")
     p.add_argument("--timeout", type=float, dest="timeout_s", help="seconds one berry's job may take")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--set", nargs="+", default=[], metavar="SECTION.KEY=VALUE",
+                   help="change a config setting for this build, e.g. --set render.lighting.randomise=false "
+                        "render.theta.num=5 (VALUE is YAML; checked as the file is; the manifest records it)")
     p.set_defaults(func=run_build)
 
 
 def run_build(args) -> int:
+    from straw3d.config_file import apply_sets, sets_source
     from straw3d.pipeline.build import build_dataset
     from straw3d.pipeline.config import BuildConfig
 
@@ -39,12 +43,13 @@ def run_build(args) -> int:
     if (args.address or args.shared_fs) and not args.executor:
         overrides["executor"] = "ray"
     if args.config:
-        cfg = BuildConfig.from_yaml(args.config, **overrides)
+        cfg = BuildConfig.from_yaml(args.config, sets=args.set, **overrides)
     else:
         if not (args.berries and args.out):
             raise InputError(None, "give --config FILE, or both --berries BERRIES_DIR and --out DATASET_DIR",
                              field="--berries/--out")
-        cfg = BuildConfig.from_dict({}, source="command line", **overrides)
+        cfg = BuildConfig.from_dict(apply_sets({}, args.set), source=sets_source("command line", args.set),
+                                    **overrides)
     report = build_dataset(cfg, progress=not args.no_progress)
     print(report.summary(), file=sys.stderr if not report.ok else sys.stdout)
     return 0 if report.ok else 1

@@ -33,6 +33,7 @@ def register(subparsers) -> None:
     p.add_argument("--device", choices=BLENDER_DEVICES, help="Cycles device (default: the config's)")
     p.add_argument("--views", help="render only these view indices, e.g. 0,5,40 (a quick look)")
     p.add_argument("--overwrite", action="store_true", help="replace DATASET_DIR if it exists")
+    _set_option(p)
     p.set_defaults(func=_render)
 
     d = subparsers.add_parser(
@@ -44,25 +45,33 @@ def register(subparsers) -> None:
     d.add_argument("--seed", type=int)
     d.add_argument("--device", choices=BLENDER_DEVICES)
     d.add_argument("--views", help="only these view indices (default: all)")
+    _set_option(d)
     d.set_defaults(func=_demo)
+
+
+def _set_option(p) -> None:
+    p.add_argument("--set", nargs="+", default=[], metavar="SECTION.KEY=VALUE",
+                   help="change a config setting, e.g. --set render.lighting.randomise=false render.theta.num=5 "
+                        "(VALUE is YAML; checked as the file is; the manifest records it)")
 
 
 def _build_config(args, berries: Path, out: Path):
     """(BuildConfig, config path or None): what ``straw3d build --config C --berries B --out D``
     would use, less what only a build does (photo sets, procedural berries)."""
-    from straw3d.config_file import read_config_file
+    from straw3d.config_file import apply_sets, read_config_file, sets_source
     from straw3d.pipeline.config import BuildConfig
 
     path = Path(args.config) if args.config else (DEFAULT_CONFIG if DEFAULT_CONFIG.is_file() else None)
     overrides = {"berries": berries, "out": out, "seed": args.seed}
     if path is None:
         print("note: no configs/straw3d.yaml; using the built-in render defaults")
-        cfg = BuildConfig.from_dict({}, source="command line", **overrides)
+        cfg = BuildConfig.from_dict(apply_sets({}, args.set), source=sets_source("command line", args.set),
+                                    **overrides)
     else:
         doc = read_config_file(path, "a mapping with 'seed:', 'render:' and 'build:' sections", empty_ok=True)
         if isinstance(doc.get("build"), dict):  # (anything else: the build config names the problem)
             doc["build"] = {k: v for k, v in doc["build"].items() if k not in ("photos", "synthetic")}
-        cfg = BuildConfig.from_dict(doc, source=path, **overrides)
+        cfg = BuildConfig.from_dict(apply_sets(doc, args.set), source=sets_source(path, args.set), **overrides)
     if args.device:
         cfg.render = dataclasses.replace(cfg.render, device=args.device)
     return cfg, path

@@ -65,7 +65,8 @@ def cmd_evaluate(args) -> int:
     from straw3d.train.evaluate import evaluate
 
     _threads(args)
-    res = evaluate(args.data, args.runs, args.out, timing_repeats=args.timing_repeats, device=args.device)
+    res = evaluate(args.data, args.runs, args.out, timing_repeats=args.timing_repeats, device=args.device,
+                   held_out_only=args.held_out_only)
     if res.get("mode") == "trained_on_tested_on":  # straw3d.train.transfer: another test set than the runs'
         print(f"{args.out}/report.md: trained-on / tested-on table")
         for line in res["summary_lines"]:
@@ -168,6 +169,10 @@ def register(subparsers) -> None:
                    "another one, e.g. imported photos (a trained-on/tested-on table, docs/real_images.md)")
     p.add_argument("--runs", nargs="+", required=True, help="run folders (any kinds and folds)")
     p.add_argument("--out", required=True, help="report folder")
+    p.add_argument("--held-out-only", action="store_true",
+                   help="score a run trained on another dataset only on the samples of --data whose berries are in "
+                        "that run's held-out fold (by berry id): e.g. a run trained on one render config, scored on "
+                        "another config of the same berries (refused without this option)")
     p.add_argument("--timing-repeats", type=int, default=20)
     p.add_argument("--threads", type=int, default=None)
     p.add_argument("--device", default="auto", choices=DEVICES,

@@ -44,15 +44,16 @@ CATEGORY_PICKING = {**CATEGORY, "keypoints": KEYPOINTS + [PICKING_POINT], "skele
 
 def coco_keypoints(meta: dict, names=KEYPOINTS) -> tuple[list[float], int]:
     """``[u, v, flag] * len(names)`` and the number labelled (flag > 0): 2 = status ``visible``,
-    1 = ``self_occluded``/``occluded`` (or a photo's "labelled but hidden"), 0 = outside the image
-    or not a key point of this sample. The status is ``sample.keypoint_status`` (stored, or derived
-    from the visible flags)."""
+    1 = ``self_occluded``/``occluded`` (or a photo's "labelled but hidden"), 0 = outside the image,
+    not a key point of this sample, or absent (a photo's point that was not labelled). The status
+    is ``sample.keypoint_status`` (stored, or derived from the visible flags)."""
     w, h = meta["image_size"]
     status = keypoint_status(meta)
     out, n = [], 0
     for name in names:
         kp = meta["keypoints"].get(name)
-        if kp is not None and -0.5 <= kp[0] <= w - 0.5 and -0.5 <= kp[1] <= h - 0.5:
+        # An absent photo key point ([null, null, 0]: not labelled) is COCO's unlabelled [0, 0, 0].
+        if kp is not None and kp[0] is not None and -0.5 <= kp[0] <= w - 0.5 and -0.5 <= kp[1] <= h - 0.5:
             out += [float(kp[0]), float(kp[1]), 2 if status[name] == "visible" else 1]
             n += 1
         else:

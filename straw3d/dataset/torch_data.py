@@ -11,7 +11,9 @@ the dataset stage's reader (straw3d.dataset.shards) -- nothing is ever unpickled
 
 Each item is a dict of tensors: ``image`` (3, S, S) float in [0, 1], ``keypoints`` (2, 2)
 (u, v) of (top, tip) in pixels of the stored image (256 px), ``image_size`` (that size),
-``visible`` (2,) (1 = seen in the image: status "visible"), ``angles`` (phi, theta) degrees, ``direction`` (3,) unit V, and ``key`` (str).
+``visible`` (2,) (1 = seen in the image: status "visible"), ``present`` (2,) (1 = annotated; 0 for a
+photo's key point left unlabelled, whose ``keypoints`` row is NaN), ``angles`` (phi, theta) degrees,
+``direction`` (3,) unit V, and ``key`` (str).
 Targets a model needs beyond these are made by a ``transform`` (item -> item) the training
 stage passes in, e.g. the key point detector's heatmaps (straw3d.train.heatmaps.HeatmapTargets):
 the loader knows the dataset format, not any one model. A key-points-only sample (a crop of an annotated photo, docs/real_images.md) has no
@@ -83,7 +85,11 @@ def sample_targets(sample: Sample, where="") -> dict:
     src = where or sample.key
     pose = not is_keypoints_only(meta)
     try:
-        kp = np.array([meta["keypoints"][n][:2] for n in KEYPOINT_NAMES], dtype=np.float32)
+        # An absent key point of a photo crop ([null, null, 0]: not labelled) is NaN, never a
+        # made-up position; ``present`` says which are there, for losses and metrics to mask.
+        raw = [meta["keypoints"][n] for n in KEYPOINT_NAMES]
+        present = np.array([kp[0] is not None for kp in raw], dtype=np.float32)
+        kp = np.array([kp[:2] if kp[0] is not None else [np.nan, np.nan] for kp in raw], dtype=np.float32)
         # 1 = seen in the image: hidden by an occluder counts as hidden, whatever the self-occlusion flag.
         status = keypoint_status(meta)
         vis = np.array([status[n] == "visible" for n in KEYPOINT_NAMES], dtype=np.float32)
@@ -94,7 +100,7 @@ def sample_targets(sample: Sample, where="") -> dict:
             angles, direction = np.full(2, np.nan, np.float32), np.full(3, np.nan, np.float32)
     except (KeyError, IndexError, TypeError, ValueError) as e:
         raise InputError(src, f"annotation incomplete ({e!r}); see docs/dataset_format.md", field="json") from None
-    return {"keypoints": kp, "visible": vis, "angles": angles, "direction": direction,
+    return {"keypoints": kp, "visible": vis, "present": present, "angles": angles, "direction": direction,
             "pose_known": np.array(pose, np.float32)}
 
 

@@ -25,12 +25,18 @@ from straw3d.dataset.shards import SHARD_SUFFIX, iter_records, sha256_file
 from straw3d.errors import Straw3DError
 from straw3d.geometry.camera import PinholeCamera
 from straw3d.geometry.rotations import (
-    direction_from_angles, direction_from_rotation, phi_error_deg, phi_from_keypoints, rotation_from_angles,
+    direction_from_angles, direction_from_rotation, fold_theta_deg, phi_error_deg, phi_from_keypoints,
+    rotation_from_angles, rotation_from_field_view,
 )
 
 REQUIRED_FIELDS = ("format_version", "berry_id", "view_index", "image_size", "K", "R_obj2cam", "t_obj2cam",
                    "keypoints", "angles_deg", "direction_cam", "seed", "lighting", "calyx_masked", "background")
-KEYPOINT_TOL_PX = 0.5        # stored key point vs. 3D key point projected with the stored camera
+# Stored key point vs. the 3D point projected with the stored camera: the annotation's own float64
+# arithmetic, so only rounding separates them (measured <= 1e-12 px: every planned view of the YCB and
+# two procedural berries at 64 to 4096 px, OpenBLAS Haswell, Zen, Sandybridge and Nehalem kernels).
+# 1e-3 px also holds for key points stored as float32 (half an ulp: 7.6e-6 px at 256 px, 1.2e-4 px at
+# 4096 px, the largest image_size) and fails a key point 0.01 px off.
+KEYPOINT_TOL_PX = 1e-3
 MATRIX_TOL = 1e-6            # orthonormality, R vs. angles, direction vs. R and angles
 PHI_TOL_DEG = 0.1            # phi from exact key points vs. stored phi (exact up to float error)
 PHI_MIN_SEPARATION_PX = 8.0  # below this the key-point phi is too ill-conditioned to compare
@@ -43,6 +49,14 @@ CROP_TOL_PX = 1e-3           # stored key point vs. the photo's key point moved 
 # Samples rendered with occluders (render.scene): these fields and the amodal.png member.
 SCENE_FIELDS = ("keypoint_status", "occluded_by", "occluded_fraction", "scene")
 KEYPOINT_MASK_TOL_PX = 1.0   # a visible key point may lie this far outside the visible mask (its edge)
+# A render's camera post-process (render.sensor, straw3d.render.sensor.draw_sensor): what it records.
+SENSOR_FIELDS = ("window_px", "defocus_sigma_px", "motion_length_px", "motion_angle_deg", "noise_std", "shot_noise",
+                 "jpeg_quality", "white_balance", "exposure_gain", "gamma", "noise_seed")
+
+
+def _px(err: float) -> str:
+    """A key point error for a message: 2 decimals, or 2 digits below 0.01 px (KEYPOINT_TOL_PX is 1e-3)."""
+    return f"{err:.2f}" if err >= 0.01 else f"{err:.1e}"
 
 
 def _array(meta, name, shape):
@@ -87,20 +101,29 @@ def _check_image(sample: Sample, out: list[str], scene: bool = False) -> tuple[i
     fruit = sample.mask == 255
     if not fruit.any() and not scene:
         out.append("mask is empty")
-    if bg_ok and sample.mask.shape == (h, w) and not scene:
-        # The renderer (and the importer) set every pixel outside the mask to the background colour exactly.
+    if bg_ok and sample.mask.shape == (h, w) and not scene and "sensor" not in m:
+        # The renderer (and the importer) set every pixel outside the mask to the background colour
+        # exactly; a render's camera post-process (render.sensor) blurs and noises the whole picture.
         bad = int(np.any(sample.rgb[sample.mask == 0] != np.asarray(bg, np.uint8), axis=-1).sum())
         if bad:
             out.append(f"{bad} rgb pixels outside the mask are not the background colour {bg}")
     return h, w
 
 
-def _check_keypoint_fields(m: dict, w: int, h: int, out: list[str]) -> dict:
-    """``{name: (u, v)}`` of well-formed key points; problems added to ``out``."""
+def _is_absent(kp) -> bool:
+    """An imported key point the annotation left out: ``[null, null, 0]`` (docs/dataset_format.md)."""
+    return isinstance(kp, list) and len(kp) == 3 and kp[0] is None and kp[1] is None and kp[2] == 0
+
+
+def _check_keypoint_fields(m: dict, w: int, h: int, out: list[str], allow_absent: bool = False) -> dict:
+    """``{name: (u, v)}`` of well-formed key points; problems added to ``out``. With
+    ``allow_absent`` (photo crops) a ``[null, null, 0]`` key point is accepted and left out of the result."""
     kps = m["keypoints"]
     uv = {}
     for name in ("top", "tip"):
         kp = kps.get(name) if isinstance(kps, dict) else None
+        if allow_absent and _is_absent(kp):
+            continue
         if not (isinstance(kp, list) and len(kp) == 3 and all(isinstance(x, numbers.Real) for x in kp)
                 and kp[2] in (0, 1) and np.all(np.isfinite(kp[:2]))):
             out.append(f"keypoints.{name} {kp!r} is not [u, v, visible 0/1]")
@@ -130,7 +153,11 @@ def check_keypoints_only_sample(sample: Sample) -> list[str]:
     elif m["masked"] != (sample.mask is not None):
         out.append(f"masked is {m['masked']} but the sample {'has no' if m['masked'] else 'has a'} mask.png")
     h, w = _check_image(sample, out)
-    uv = _check_keypoint_fields(m, w, h, out)
+    uv = _check_keypoint_fields(m, w, h, out, allow_absent=True)
+    kps = m["keypoints"] if isinstance(m["keypoints"], dict) else {}
+    absent = [n for n in ("top", "tip") if _is_absent(kps.get(n))]
+    if len(absent) == 2:
+        out.append("keypoints: both top and tip are absent (a berry with no key point is not imported)")
     for name, p in uv.items():
         if not (-0.5 <= p[0] <= w - 0.5 and -0.5 <= p[1] <= h - 0.5):
             out.append(f"keypoints.{name} is outside the {w}x{h} crop: ({p[0]:.2f}, {p[1]:.2f})")
@@ -146,6 +173,10 @@ def check_keypoints_only_sample(sample: Sample) -> list[str]:
         out.append(f"crop.A is not a scale-and-shift 3x3 matrix: {crop.get('A')!r}")
         return out
     src = (m["source"] or {}).get("keypoints_px") if isinstance(m["source"], dict) else None
+    for name in absent:  # absent in the crop exactly when the photo has no such point
+        if (src or {}).get(name, "missing") is not None:
+            out.append(f"keypoints.{name} is absent but source.keypoints_px.{name} is {(src or {}).get(name)!r}, "
+                       "not null")
     for name, p in uv.items():
         q = (src or {}).get(name)
         if not (isinstance(q, list) and len(q) == 2):
@@ -199,12 +230,15 @@ def check_sample(sample: Sample, keypoints_3d: dict | None = None) -> list[str]:
         out.append(f"angles_deg {a!r} lacks numeric phi, theta, yaw")
     else:
         angles = (float(a["phi"]), float(a["theta"]), float(a["yaw"]))
-        for name, v, lo, hi, closed in (("phi", angles[0], -180, 180, False), ("theta", angles[1], 0, 90, True),
+        theta_lo = -90 if "view" in m else 0  # the calyx side only in a plan that records its views
+        for name, v, lo, hi, closed in (("phi", angles[0], -180, 180, False), ("theta", angles[1], theta_lo, 90, True),
                                         ("yaw", angles[2], -180, 180, False)):
             if not (lo <= v <= hi if closed else lo <= v < hi):
                 out.append(f"angle {name} = {v} is outside [{lo}, {hi}{']' if closed else ')'}")
         if R is not None and np.abs(rotation_from_angles(*angles) - R).max() > MATRIX_TOL:
             out.append(f"R_obj2cam is not Rz(phi) Rx(theta) Ry(yaw) of angles_deg {a}")
+    if "view" in m:
+        out += check_view_record(m["view"], angles, R)
 
     d = _array(m, "direction_cam", (3,))
     if d is None:
@@ -225,13 +259,14 @@ def check_sample(sample: Sample, keypoints_3d: dict | None = None) -> list[str]:
             proj = camera.project(keypoints_3d[name])[0][0]
             err = float(np.linalg.norm(proj - p))
             if err > KEYPOINT_TOL_PX:
-                out.append(f"keypoints.{name} is {err:.2f} px from the berry's 3D {name} projected with K, R, t")
-    if angles is not None and len(uv) == 2 and angles[1] < PHI_MAX_THETA_DEG \
+                out.append(f"keypoints.{name} is {_px(err)} px from the berry's 3D {name} projected with K, R, t")
+    if angles is not None and len(uv) == 2 and abs(angles[1]) < PHI_MAX_THETA_DEG \
             and np.linalg.norm(uv["tip"] - uv["top"]) > PHI_MIN_SEPARATION_PX:
         err = float(phi_error_deg(phi_from_keypoints(uv["top"], uv["tip"]), angles[0]))
         if err > PHI_TOL_DEG:
             out.append(f"phi from the key points differs from angles_deg.phi by {err:.2f} deg")
 
+    out += check_post_records(m)
     if scene:
         out += check_occlusion_labels(sample, camera)
     elif "picking_point" in (m["keypoints"] if isinstance(m["keypoints"], dict) else {}):
@@ -243,6 +278,37 @@ def check_sample(sample: Sample, keypoints_3d: dict | None = None) -> list[str]:
             out.append(f"depth is {z.dtype} {z.shape}, expected float32 ({h}, {w})")
         elif not np.all(np.isfinite(z)) or np.any(z < 0):
             out.append("depth has negative or non-finite values")
+    return out
+
+
+def check_post_records(m: dict) -> list[str]:
+    """The optional ``sensor`` and ``crop_jitter`` records of a render (docs/dataset_format.md):
+    well-formed. (The jittered crop is in K itself, so the key point check covers it.)"""
+    out = []
+    if "sensor" in m:
+        sn = m["sensor"]
+        if not isinstance(sn, dict) or sorted(sn) != sorted(SENSOR_FIELDS):
+            out.append(f"sensor {sn!r} is not an object with exactly {', '.join(SENSOR_FIELDS)}")
+        else:
+            wb = sn["white_balance"]
+            q = sn["jpeg_quality"]
+            scalars = [sn[k] for k in SENSOR_FIELDS if k not in ("window_px", "jpeg_quality", "white_balance",
+                                                                 "noise_seed")]
+            if not (_is_int(sn["window_px"]) and sn["window_px"] >= 2 and _is_int(sn["noise_seed"])
+                    and (q is None or (_is_int(q) and 1 <= q <= 100))
+                    and isinstance(wb, list) and len(wb) == 3
+                    and all(isinstance(x, numbers.Real) and not isinstance(x, bool) and np.isfinite(x) and x >= 0
+                            for x in scalars + list(wb))):
+                out.append(f"sensor {sn!r} has a value out of its kind (window_px >= 2 integer, jpeg_quality "
+                           "1..100 or null, white_balance 3 numbers, the rest non-negative numbers)")
+    if "crop_jitter" in m:
+        cj = m["crop_jitter"]
+        ok = (isinstance(cj, dict) and sorted(cj) == ["scale", "shift"]
+              and isinstance(cj["scale"], numbers.Real) and not isinstance(cj["scale"], bool) and cj["scale"] > 0
+              and isinstance(cj["shift"], list) and len(cj["shift"]) == 2
+              and all(isinstance(x, numbers.Real) and not isinstance(x, bool) and np.isfinite(x) for x in cj["shift"]))
+        if not ok:
+            out.append(f"crop_jitter {cj!r} is not {{scale: > 0, shift: [du, dv]}}")
     return out
 
 
@@ -341,7 +407,7 @@ def check_occlusion_labels(sample: Sample, camera: PinholeCamera | None = None) 
         elif camera is not None and isinstance(kp, list) and len(kp) == 3:
             err = float(np.linalg.norm(camera.project(np.asarray(p3, float))[0][0] - np.asarray(kp[:2], float)))
             if err > KEYPOINT_TOL_PX:
-                out.append(f"keypoints.picking_point is {err:.2f} px from scene.peduncle.picking_point_obj projected")
+                out.append(f"keypoints.picking_point is {_px(err)} px from scene.peduncle.picking_point_obj projected")
     return out
 
 
@@ -440,3 +506,37 @@ def verify_dataset(dataset_dir, progress: bool = False) -> list[str]:
             problems.append(f"shards/{name}: sample {key} is in the shard but the manifest does not map it here")
     bar.close()
     return problems
+
+
+VIEW_MODES = ("grid", "field")
+FIELD_DRAWS = (("elevation_deg", -90.0, 90.0), ("azimuth_deg", -180.0, 180.0), ("roll_deg", -180.0, 180.0))
+
+
+def check_view_record(view, angles, R) -> list[str]:
+    """A sample's ``view`` (plans that may reach the calyx side, docs/dataset_format.md): its mode,
+    ``theta_sign`` = the sign of angles_deg.theta (+1 at 0), ``theta_folded_deg`` = |theta|, and in
+    field mode the drawn elevation, azimuth and roll, which must give R_obj2cam
+    (:func:`~straw3d.geometry.rotations.rotation_from_field_view`, MATRIX_TOL)."""
+    if not isinstance(view, dict) or view.get("mode") not in VIEW_MODES:
+        return [f"view {view!r} is not an object with mode one of {VIEW_MODES}"]
+    out = []
+    if angles is not None:
+        sign = -1 if angles[1] < 0 else 1
+        if view.get("theta_sign") != sign:
+            out.append(f"view.theta_sign {view.get('theta_sign')!r} is not the sign of theta {angles[1]} ({sign})")
+        folded = view.get("theta_folded_deg")
+        if not (isinstance(folded, numbers.Real) and abs(folded - float(fold_theta_deg(angles[1]))) <= MATRIX_TOL):
+            out.append(f"view.theta_folded_deg {folded!r} is not |theta| = {abs(angles[1])}")
+    draws = [view.get(k) for k, _, _ in FIELD_DRAWS]
+    if view["mode"] == "grid":
+        if any(d is not None for d in draws):
+            out.append("view: a grid view has no elevation_deg, azimuth_deg or roll_deg")
+        return out
+    bad = [k for (k, lo, hi), d in zip(FIELD_DRAWS, draws)
+           if not (isinstance(d, numbers.Real) and not isinstance(d, bool) and lo <= d <= hi)]
+    if bad:
+        return out + [f"view.{k} {view.get(k)!r} is not a number in its range" for k in bad]
+    if R is not None and np.abs(rotation_from_field_view(*draws) - R).max() > MATRIX_TOL:
+        out.append(f"R_obj2cam is not the field camera of view elevation {draws[0]}, azimuth {draws[1]}, "
+                   f"roll {draws[2]}")
+    return out

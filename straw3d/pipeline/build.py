@@ -155,7 +155,7 @@ def _synthesise(cfg: BuildConfig, progress: bool) -> None:
     syn = cfg.synthetic
     bar = stage_bar("synthesise", syn.n, enabled=progress)
     assets = synth_berries(syn.n, cfg.berries, syn.seed, faces=syn.faces, texture_px=syn.texture_px,
-                           version=syn.version)
+                           version=syn.version, options=syn.options(cfg.source))
     bar.update(len(assets))
     bar.close()
 

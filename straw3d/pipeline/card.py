@@ -45,12 +45,18 @@ def plot_angles(metas: list[dict], path: Path) -> str:
 
     phi = [m["angles_deg"]["phi"] for m in metas]
     theta = [m["angles_deg"]["theta"] for m in metas]
+    lo = _theta_low(theta)
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.2), layout="constrained")
     ax[0].hist(phi, bins=36, range=(-180, 180), color="#c0392b")
     ax[0].set(xlabel="φ (roll), degrees", ylabel="samples", title="φ: in-plane angle", xlim=(-180, 180))
-    ax[1].hist(theta, bins=36, range=(0, 90), color="#27ae60")
-    ax[1].set(xlabel="θ (pitch), degrees", title="θ: out-of-plane angle", xlim=(0, 90))
+    ax[1].hist(theta, bins=36 if lo == 0 else 72, range=(lo, 90), color="#27ae60")
+    ax[1].set(xlabel="θ (pitch), degrees", title="θ: out-of-plane angle", xlim=(lo, 90))
     return _save(fig, path)
+
+
+def _theta_low(theta) -> float:
+    """The θ axis starts at 0 (the paper's tip side) unless a view is on the calyx side (θ < 0)."""
+    return -90.0 if len(theta) and min(theta) < 0 else 0.0
 
 
 def plot_keypoint_heatmaps(metas: list[dict], path: Path) -> str:
@@ -75,7 +81,8 @@ def plot_visibility(metas: list[dict], path: Path) -> str:
     import matplotlib.pyplot as plt
 
     theta = np.array([m["angles_deg"]["theta"] for m in metas])
-    edges = np.linspace(0, 90, 10)
+    lo = _theta_low(theta)
+    edges = np.linspace(lo, 90, 10 if lo == 0 else 19)
     centres = (edges[:-1] + edges[1:]) / 2
     fig, ax = plt.subplots(figsize=(5.5, 3.2))
     for name, colour in zip(KEYPOINT_NAMES, ("#8e44ad", "#e67e22")):
@@ -166,8 +173,12 @@ def write_dataset_card(dataset_dir, failed: dict | None = None, problems: list[s
                ["berries per photo", per]] if photos else
               [["berries", len(berries)], ["samples", manifest["n_samples"]], ["shards", manifest["n_shards"]],
                ["views per berry", per], ["ripeness", ", ".join(f"{k}: {v}" for k, v in sorted(ripeness.items()))]])
+    n_absent = manifest.get("extra", {}).get("n_absent") if photos else None
     counts += [["image size", "×".join(map(str, metas[0]["image_size"])) if metas else "-"],
                ["top visible", f"{vis.get('top', 0):.1%}"], ["tip visible", f"{vis.get('tip', 0):.1%}"],
+               # An imported photo's key point nobody labelled: absent (docs/dataset_format.md), not "hidden".
+               *([["not labelled (absent)", ", ".join(f"{name} {int(n_absent.get(name, 0))}" for name in KEYPOINT_NAMES)]]
+                 if isinstance(n_absent, dict) else []),
                ["created (UTC)", manifest.get("created_utc", "")]]
     what = ("Crops of annotated photos (`straw3d import-annotations`, docs/real_images.md) with top/tip key "
             "points as annotated and **no 3D pose** (no θ, no V), for " if photos else

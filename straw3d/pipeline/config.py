@@ -39,8 +39,10 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
-from straw3d.config_file import (choice, flag, folder, given, load, mapping, read_config_file, reject_unknown, rng,
-                                 section, text)
+from straw3d.berries.synth_options import LOOKS, RipenessWeights, ShapeWeights, synth_options
+from straw3d.berries.synth_skin import SKINS
+from straw3d.config_file import (apply_sets, choice, flag, folder, given, load, mapping, overrides as mapping_of,
+                                 read_config_file, reject_unknown, rng, section, sets_source, text)
 from straw3d.errors import InputError
 from straw3d.render.config import RenderConfig
 from straw3d.seeds import SEED_RANGE
@@ -60,6 +62,25 @@ class SyntheticConfig:
     texture_px: int = rng(64, 8192, 512, integer=True)
     # straw3d.berries.synth generator version (2: families, stages, pits, subsurface)
     version: int = rng(1, 2, 1, integer=True)
+    # Version-2 options (straw3d.berries.synth_options, docs/berry_asset.md); unset: v2's own draw.
+    ripeness: dict = mapping_of(RipenessWeights)  # {stage: weight}, e.g. {ripe: 0.8, turning: 0.2}
+    shapes: dict = mapping_of(ShapeWeights)  # {family: weight}, e.g. {conic: 1, heart: 1, wide: 1}
+    achene_contrast: float | None = rng(0.0, 1.0, None, optional=True)
+    skin: str | None = choice(SKINS, None, optional=True)
+    roughness: float | None = rng(0.0, 1.0, None, optional=True)
+    specular: float | None = rng(0.0, 1.0, None, optional=True)
+    look: str | None = choice(LOOKS, None, optional=True)
+
+    def options(self, source=None):
+        """The :class:`~straw3d.berries.synth_options.SynthOptions` these fields set, checked as
+        synth-berries checks them (names and ranges are checked when the file is read; a mix
+        with no positive weight, or options with version 1, here: before the build makes a berry)."""
+        opts = synth_options(self.ripeness, self.shapes, self.achene_contrast, self.skin, self.roughness,
+                             self.specular, self.look, prefix="build.synthetic", source=source)
+        if self.version == 1 and not opts.is_default():
+            raise InputError(source, f"{sorted(opts.record())} need version: 2 (version 1 has no options)",
+                             field="build.synthetic.version")
+        return opts
 
 
 @dataclass
@@ -91,9 +112,9 @@ class BuildConfig:
     source: str | None = given()  # the config file this came from, for messages and the card
 
     @classmethod
-    def from_yaml(cls, path, **overrides) -> BuildConfig:
-        """The ``build:`` part of :meth:`Straw3DConfig.from_yaml` (``overrides``: see there)."""
-        return Straw3DConfig.from_yaml(path, **overrides).build_config()
+    def from_yaml(cls, path, sets=(), **overrides) -> BuildConfig:
+        """The ``build:`` part of :meth:`Straw3DConfig.from_yaml` (``sets``, ``overrides``: see there)."""
+        return Straw3DConfig.from_yaml(path, sets=sets, **overrides).build_config()
 
     @classmethod
     def from_dict(cls, doc: dict, source=None, **overrides) -> BuildConfig:
@@ -129,10 +150,13 @@ class Straw3DConfig:
     source: str | None = given()
 
     @classmethod
-    def from_yaml(cls, path, **overrides) -> Straw3DConfig:
-        """Read a config file; ``overrides`` (non-None values) replace ``seed`` or ``build:`` fields."""
+    def from_yaml(cls, path, sets=(), **overrides) -> Straw3DConfig:
+        """Read a config file; ``sets`` (``--set SECTION.KEY=VALUE`` items, config_file.apply_sets)
+        change it before it is read; ``overrides`` (non-None values) replace ``seed`` or ``build:``
+        fields."""
         path = Path(path)
-        return cls.from_dict(read_config_file(path, _EXPECTED, empty_ok=True), source=path, **overrides)
+        doc = apply_sets(read_config_file(path, _EXPECTED, empty_ok=True), sets)
+        return cls.from_dict(doc, source=sets_source(path, sets), **overrides)
 
     @classmethod
     def from_dict(cls, doc: dict, source=None, **overrides) -> Straw3DConfig:

@@ -20,9 +20,13 @@ from straw3d.berries.asset import BerryAsset, compute_content_hash
 RENDER_KEYS_WITHOUT_EFFECT = ("threads", "worker_timeout_s")
 
 # The code (folders, and single files) that decides what a berry's samples contain. A change here
-# re-renders every berry.
+# re-renders every berry. At least every module the render job reaches by import (the job function,
+# the Blender worker it starts, and all they import: seeds, the config reader, the job schema ...);
+# tests/test_pipeline_fingerprint.py walks those imports and names any module missing here.
 _CODE_DIRS = ("straw3d/render", "straw3d/geometry", "straw3d/dataset", "straw3d/berries", "blender_scripts",
-              "straw3d/blender_jobs.py")
+              "straw3d/blender_jobs.py", "straw3d/seeds.py", "straw3d/config_file.py", "straw3d/processes.py",
+              "straw3d/atomic.py", "straw3d/errors.py", "straw3d/__init__.py",
+              "straw3d/pipeline/jobs.py", "straw3d/pipeline/job_main.py")
 _PHOTO_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff")
 
 
@@ -34,15 +38,20 @@ def render_settings(render_dict: dict) -> dict:
     return {k: v for k, v in render_dict.items() if k not in RENDER_KEYS_WITHOUT_EFFECT}
 
 
+def code_files() -> list[str]:
+    """The source files :func:`code_version` hashes (paths in the checkout), in hashing order."""
+    root = straw3d.REPO_ROOT
+    return [p.relative_to(root).as_posix() for d in _CODE_DIRS
+            for p in ([root / d] if d.endswith(".py") else sorted((root / d).rglob("*.py")))]
+
+
 @functools.lru_cache(maxsize=1)
 def code_version() -> str:
     """straw3d's version, bpy's version and a hash of the source that shapes the samples."""
-    root = straw3d.REPO_ROOT
     h = hashlib.sha256()
-    for d in _CODE_DIRS:
-        for p in [root / d] if d.endswith(".py") else sorted((root / d).rglob("*.py")):
-            h.update(p.relative_to(root).as_posix().encode() + b"\x00")
-            h.update(hashlib.sha256(p.read_bytes()).digest())
+    for rel in code_files():
+        h.update(rel.encode() + b"\x00")
+        h.update(hashlib.sha256((straw3d.REPO_ROOT / rel).read_bytes()).digest())
     try:
         bpy_version = importlib.metadata.version("bpy")
     except importlib.metadata.PackageNotFoundError:

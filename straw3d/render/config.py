@@ -18,15 +18,38 @@ DENOISERS = ("OPENIMAGEDENOISE", "OPTIX")
 DENOISE_PREFILTERS = ("NONE", "FAST", "ACCURATE")
 DENOISE_QUALITIES = ("FAST", "BALANCED", "HIGH")
 MATERIALS = ("principled", "diffuse")
+VIEW_MODES = ("grid", "field")
 
 
 @dataclass
 class ThetaGrid:
-    """Out-of-plane angles theta = linspace(start, stop, num), degrees (0 = parallel to the image)."""
+    """Out-of-plane angles theta = linspace(start, stop, num), degrees (0 = parallel to the image,
+    90 = tip at the camera). A negative theta puts the camera on the calyx side (tip pointing away,
+    top towards the camera; docs/conventions.md): the default [0, 90] is the paper's tip side."""
 
-    start: float = rng(0.0, 90.0, 0.0)
-    stop: float = rng(0.0, 90.0, 90.0, at_least="start")
+    start: float = rng(-90.0, 90.0, 0.0)
+    stop: float = rng(-90.0, 90.0, 90.0, at_least="start")
     num: int = rng(1, 1000, 12, integer=True)
+
+
+@dataclass
+class ViewsConfig:
+    """How each view's orientation is chosen (``render.views``, issue 22).
+
+    ``grid`` (default): the theta x phi grid of ``render.theta`` and ``n_phi`` (docs/render.md).
+    ``field``: the views a field camera has of a hanging berry (axis vertical, tip down, as it
+    hangs from its peduncle): per view the camera's elevation above the horizontal plane through
+    the berry's top-tip midpoint (+ = above the berry, looking down at its calyx: theta = -elevation),
+    its azimuth around the berry's vertical axis (0 = on the berry frame's +z side, 90 = on +x) and
+    the image's in-plane roll (clockwise on screen, the sense of phi: phi = 180 + roll), each uniform
+    in its range, drawn from the view seed (``derive_seed(view_seed, "field")``) and recorded in the
+    sample's ``view``. Conversion: :func:`straw3d.geometry.rotations.rotation_from_field_view`."""
+
+    mode: str = choice(VIEW_MODES, "grid")
+    count: int = rng(1, 100000, 84, integer=True)  # views per berry in field mode (grid: theta.num x n_phi)
+    elevation_deg: list[float] = interval(-90.0, 90.0, [-30.0, 30.0])
+    azimuth_deg: list[float] = interval(-180.0, 180.0, [-180.0, 180.0])
+    roll_deg: list[float] = interval(-180.0, 180.0, [-10.0, 10.0])
 
 
 # The physical rig the crops are cut from (the paper: Olympus E-50, 45 mm, ~30 cm) is the
@@ -117,12 +140,56 @@ class SceneConfig:
 
 
 @dataclass
+class SensorConfig:
+    """What a greenhouse camera does to the picture (``render.sensor``, issue 22): applied to each
+    composited crop after the render, before the sample is stored (:mod:`straw3d.render.sensor`).
+
+    Each value is drawn per view, uniformly in its range, from the view seed's own stream
+    (``derive_seed(view_seed, "sensor")``) and recorded in the sample's ``sensor``. The mask and
+    the key points are not touched: the mask stays the true berry mask (not blurred) and the key
+    points stay exact (the crop's frame does not change). Blur lengths are in photo pixels of the
+    window (``window_px``): what a real crop cut from a photo and upsampled to ``image_size`` has.
+    Off by default, so existing datasets keep their bytes; the default ranges bring the median
+    variance of the Laplacian of the YCB berry's crops from 303 to 9.9, against 11 for real
+    greenhouse crops (docs/render.md, "Sensor and detector crops")."""
+
+    enabled: bool = flag(False)
+    # The photo window the crop is cut from: the crop is shrunk to N x N (area average) and grown
+    # back to image_size as `straw3d import-annotations` grows a photo window (bilinear). N at or
+    # above image_size: no resampling. Real greenhouse crops: 58..115 px, median 89.
+    window_px: list[int] = interval(2, 65536, [58, 115], integer=True)
+    defocus_sigma_px: list[float] = interval(0.0, 50.0, [0.0, 0.4])  # Gaussian defocus, photo px
+    motion_length_px: list[float] = interval(0.0, 100.0, [0.0, 0.3])  # line kernel, photo px, any angle
+    noise_std: list[float] = interval(0.0, 100.0, [1.0, 3.0])  # Gaussian read noise, 8-bit levels
+    shot_noise: list[float] = interval(0.0, 100.0, [1.0, 4.0])  # Poisson-like: std at white, sqrt(signal)
+    jpeg: bool = flag(True)
+    jpeg_quality: list[int] = interval(1, 100, [70, 95], integer=True)  # at the window's resolution
+    white_balance: list[float] = interval(0.1, 10.0, [0.92, 1.08])  # per-channel gain, each channel drawn
+    exposure_gain: list[float] = interval(0.05, 20.0, [0.8, 1.25])
+    gamma: list[float] = interval(0.1, 10.0, [0.85, 1.15])  # out = in ** gamma (0..1)
+
+
+@dataclass
+class CropJitterConfig:
+    """Crops cut as a detector gives them (``render.crop_jitter``): each view's crop box is scaled
+    and its centre moved, drawn from the view seed's own stream (``derive_seed(view_seed,
+    "crop_jitter")``), the way a detector's box differs from the true one. The camera is cropped to
+    the jittered box (``PinholeCamera.crop``), so the key points stay exact projections; a berry
+    may then be cut by the crop's edge. Recorded in the sample's ``crop_jitter``. Off by default."""
+
+    enabled: bool = flag(False)
+    scale: list[float] = interval(0.25, 4.0, [0.9, 1.15])  # jittered side / true side
+    shift: float = rng(0.0, 1.0, 0.06)  # centre offset on each axis, uniform in +-shift x the true side
+
+
+@dataclass
 class RenderConfig:
     """How a berry's views are rendered. Defaults reproduce the paper's 84 views at 256x256.
 
     Choices that matter for synthetic -> real transfer, each a switch (docs/real_images.md):
-    ``lighting.randomise``, ``background`` / ``background_random``, ``texture_max_px`` and
-    ``mask_calyx``; the defaults are the paper's setting and keep existing datasets byte-identical.
+    ``lighting.randomise``, ``background`` / ``background_random``, ``texture_max_px``,
+    ``mask_calyx``, ``crop_jitter`` and ``sensor`` (docs/render.md, "Sensor and detector crops");
+    the defaults are the paper's setting and keep existing datasets byte-identical.
 
     Speed-relevant choices (measured in benchmarks/render_bench.py, benchmarks/results/render.md):
     the views are rendered straight at the 256x256 crop (no resampling, no wasted pixels), in one
@@ -133,6 +200,7 @@ class RenderConfig:
     image_size: int = rng(16, 4096, 256, integer=True)
     theta: ThetaGrid = section(ThetaGrid)
     n_phi: int = rng(1, 360, 7, integer=True)
+    views: ViewsConfig = section(ViewsConfig)  # grid (default) or field views (docs/render.md)
     camera: Rig = section(Rig, fields=_RIG_CHECKS)  # the paper's rig by default
     crop_margin: float = rng(0.0, 1.0, 0.08)  # fraction of the berry's projected extent left free on each side
     samples: int = rng(1, 65536, 4, integer=True)
@@ -162,6 +230,9 @@ class RenderConfig:
     visibility_tolerance: float = rng(0.0, 0.5, 0.03)
     lighting: LightingConfig = section(LightingConfig)
     scene: SceneConfig = section(SceneConfig)
+    # Detector-like crop boxes and the camera after the render (issue 22): both off by default.
+    crop_jitter: CropJitterConfig = section(CropJitterConfig)
+    sensor: SensorConfig = section(SensorConfig)
     device: str = choice(BLENDER_DEVICES, "auto")
     threads: int = rng(0, 1024, 0, integer=True)  # 0: Blender picks (all cores)
     worker_timeout_s: float = rng(1.0, 1e6, 1800.0)
@@ -185,9 +256,25 @@ class RenderConfig:
         # and the build's render fingerprints of existing datasets stay the same.
         if d["scene"] == dataclasses.asdict(SceneConfig()):
             del d["scene"]
+        # Likewise the default views (the theta grid): existing datasets keep their config dict.
+        if d["views"] == dataclasses.asdict(ViewsConfig()):
+            del d["views"]
+        # And the default crop jitter and sensor (both off).
+        for name, cls in (("crop_jitter", CropJitterConfig), ("sensor", SensorConfig)):
+            if d[name] == dataclasses.asdict(cls()):
+                del d[name]
         return d
 
     @property
     def n_views(self) -> int:
+        if self.views.mode == "field":
+            return int(self.views.count)
         return int(self.theta.num) * int(self.n_phi)
+
+    @property
+    def records_view(self) -> bool:
+        """Whether each sample records its ``view`` (the theta sign, the folded theta and, in field
+        mode, the drawn elevation, azimuth and roll): only where a view can be on the calyx side
+        (field mode, or a theta grid reaching below 0), so default samples keep their bytes."""
+        return self.views.mode == "field" or float(self.theta.start) < 0.0
 

@@ -332,9 +332,12 @@ def keypoint_status(points_obj, R, t, berry_vertices, berry_faces, tolerance_m: 
                     exclude: dict | None = None) -> list[tuple[str, str | None]]:
     """Per point ``(status, occluded_by)`` from ray casts: ``self_occluded`` when the berry's own
     fruit hides it (whatever else is in front), else ``occluded`` by the nearest occluder that
-    hides it (its kind), else ``visible``. Hits within ``tolerance_m`` of the point do not count
-    (the surface it is on). ``scene_geo``: ``[(kind, vertices, faces)]`` in the berry frame;
-    ``exclude``: ``{point index: {scene_geo index: face indices to ignore}}``."""
+    hides it (its kind), else ``visible``. Fruit hits within ``tolerance_m`` of the point do not
+    count (the surface it is on: the top sits in the stem cavity); occluders get no tolerance (an
+    occluder crossing the ray before the point hides it: the stem's wall 1-1.5 mm above the top
+    seen from the calyx side, docs/render.md). ``scene_geo``: ``[(kind, vertices, faces)]`` in the
+    berry frame; ``exclude``: ``{point index: {scene_geo index: face indices to ignore}}`` (faces the
+    point lies inside: the picking point's own stem segment)."""
     from straw3d.render.visibility import first_hits, keypoint_visibility
 
     pts = np.atleast_2d(np.asarray(points_obj, float))
@@ -355,7 +358,7 @@ def keypoint_status(points_obj, R, t, berry_vertices, berry_faces, tolerance_m: 
                 keep[skip] = False
                 f = f[keep]
             hit = float(first_hits(c, d / dist, v, f)[0])
-            if hit < dist - tolerance_m and hit < best[0]:
+            if hit < dist and hit < best[0]:
                 best = (hit, kind)
         out.append(("visible", None) if best[1] is None else ("occluded", best[1]))
     return out

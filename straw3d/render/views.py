@@ -27,6 +27,7 @@ from straw3d.errors import BerryError
 from straw3d.processes import BLENDER_DEVICES, BlenderWorkerError, run_blender_script
 from straw3d.render.config import RenderConfig
 from straw3d.render.plan import ViewSpec, plan_views
+from straw3d.render.sensor import apply_sensor
 from straw3d.render.visibility import keypoint_visibility
 
 log = logging.getLogger(__name__)
@@ -254,6 +255,8 @@ def annotate(asset: BerryAsset, rmesh: RenderMesh, view: ViewSpec, rgba: np.ndar
              length_m: float | None = None, masks: dict | None = None) -> Sample:
     """The Sample of one rendered view: image, mask and the full json annotation.
 
+    With ``view.sensor`` (``render.sensor``) the composited picture goes through the camera of
+    :mod:`straw3d.render.sensor`; the mask and key points do not.
     ``masks`` (a scene view): the worker's ``amodal`` and ``visible`` masks; the sample's mask is
     then the visible one and ``amodal`` is kept (the occlusion labels are added by
     :func:`straw3d.render.scene.annotate_scene`)."""
@@ -264,6 +267,8 @@ def annotate(asset: BerryAsset, rmesh: RenderMesh, view: ViewSpec, rgba: np.ndar
                                    f"expected {size}x{size}")
     background = view.background if view.background is not None else [int(x) for x in config.background]
     rgb, mask = composite(rgba, background)
+    if view.sensor is not None:  # render.sensor: the camera's blur, noise, JPEG ... on the picture only
+        rgb = apply_sensor(rgb, view.sensor)
     amodal = None
     if masks is not None:
         # rgb keeps the occluders (everything the film covers); the mask is the berry's visible part.
@@ -292,6 +297,12 @@ def annotate(asset: BerryAsset, rmesh: RenderMesh, view: ViewSpec, rgba: np.ndar
         "calyx_masked": bool(config.mask_calyx and asset.calyx_faces),
         "background": [int(x) for x in background],
     }
+    if view.view is not None:  # a plan that may reach the calyx side (render.views, theta below 0)
+        meta["view"] = dict(view.view)
+    if view.crop_jitter is not None:  # render.crop_jitter
+        meta["crop_jitter"] = dict(view.crop_jitter)
+    if view.sensor is not None:  # render.sensor
+        meta["sensor"] = dict(view.sensor)
     depth = None
     if config.write_depth:
         from straw3d.render.raster import depth_map

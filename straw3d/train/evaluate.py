@@ -9,7 +9,9 @@ the dataset's **ground-truth fruit mask** (the paper segments the fruit; its mas
 modelled, which favours the numerical method).
 
 ``report.json`` keeps, per view, every prediction (key points, theta, V per method) and the ground
-truth it was scored against, so every table can be recomputed from it (tests do).
+truth it was scored against, so every table can be recomputed from it (tests do). A calyx-side view
+(theta < 0, docs/conventions.md "Folded theta") is scored folded: ``theta_gt`` is |theta| and
+epsilon compares with V_gt mirrored onto the tip side; ``V_gt`` itself keeps the sign (V_z > 0).
 
 Beyond the paper (issue 16): each view also carries, per key point, its visibility status (visible,
 self_occluded, occluded), the detector's heatmap confidence and spread and the visibility head's
@@ -87,7 +89,8 @@ def _load_test(data_dir, berries, keys=None):
         "visible": np.stack([x["visible"] for x in t]),
         "status": [[keypoint_status(s.meta)[n] for n in KEYPOINT_NAMES] for s in samples],
         "phi": np.array([x["angles"][0] for x in t], float),
-        "theta": np.array([x["angles"][1] for x in t], float),
+        # The paper's theta (|theta|: a calyx-side view is scored as its tip-side mirror, metrics.py).
+        "theta": metrics.paper_theta([x["angles"][1] for x in t]),
         "V": np.stack([x["direction"] for x in t]).astype(float),
         "size": float(samples[0].rgb.shape[1]),
     }
@@ -106,7 +109,7 @@ def _calibration_features(data_dir, berries, keys=None):
         masks.append(s.mask)
         kps.append(t["keypoints"])
         thetas.append(float(t["angles"][1]))
-    return metrics.contour_features(masks, kps), np.array(thetas), np.stack(kps)
+    return metrics.contour_features(masks, kps), metrics.paper_theta(thetas), np.stack(kps)
 
 
 def _numerical_directions(pred, feats, calibrated, size) -> tuple[dict, dict]:
@@ -393,8 +396,13 @@ def _time_numerical(data_dir, berries, repeats=20):
 
 
 def evaluate(data_dir, run_dirs, out_dir, timing_repeats: int = 20, progress: bool = True,
-             device: str = "auto") -> dict:
-    """Evaluate runs on their folds' test views; writes report.md, report.json and PNGs."""
+             device: str = "auto", held_out_only: bool = False) -> dict:
+    """Evaluate runs on their folds' test views; writes report.md, report.json and PNGs.
+
+    ``held_out_only``: a run trained on another dataset (e.g. another render config of the same
+    berries) is scored on the samples of ``data_dir`` whose berries are in its held-out fold
+    (:func:`straw3d.train.transfer.evaluate_transfer`); runs trained on ``data_dir`` itself are
+    scored on their held-out folds in any case."""
     from tqdm import tqdm
 
     from straw3d.train import report as report_mod
@@ -405,7 +413,8 @@ def evaluate(data_dir, run_dirs, out_dir, timing_repeats: int = 20, progress: bo
 
     # --data is the test set: photos (key points only) or runs trained elsewhere -> trained on / tested on.
     if transfer.needs_transfer(data_dir, run_dirs):
-        return transfer.evaluate_transfer(data_dir, run_dirs, out_dir, progress=progress, device=device)
+        return transfer.evaluate_transfer(data_dir, run_dirs, out_dir, progress=progress, device=device,
+                                          held_out_only=held_out_only)
     mhash = manifest_hash(data_dir)
     folds = _group_runs(run_dirs, mhash, resolve_device(device).type)
     no_kp = [f for f, r in folds.items() if "keypoints" not in r]

@@ -60,14 +60,20 @@ class HeatmapTargets:
 def gaussian_heatmaps_torch(keypoints_uv: torch.Tensor, image_size: torch.Tensor, heatmap_size: int,
                             sigma: float) -> torch.Tensor:
     """(B, K, h, h) float32 targets from (B, K, 2) key points in pixels of (B,) image sizes: the
-    batched form of :func:`gaussian_heatmaps`, for targets rebuilt after augmentation."""
+    batched form of :func:`gaussian_heatmaps`, for targets rebuilt after augmentation.
+
+    A NaN key point (a photo's point left unlabelled, docs/dataset_format.md) gets an all-zero map
+    rather than NaNs; the loss leaves that channel out (``present``, :func:`~straw3d.train.hourglass.heatmap_loss`)."""
     kp = keypoints_uv.to(torch.float64)
+    known = torch.isfinite(kp).all(dim=-1)  # (B, K)
+    kp = torch.where(known[..., None], kp, torch.zeros_like(kp))
     s = image_size.to(torch.float64).view(-1, 1, 1) / heatmap_size
     xy = (kp + 0.5) / s - 0.5
     g = torch.arange(heatmap_size, dtype=torch.float64, device=kp.device)
     gx = torch.exp(-((g - xy[..., 0:1]) ** 2) / (2.0 * sigma**2))  # (B, K, h) along u
     gy = torch.exp(-((g - xy[..., 1:2]) ** 2) / (2.0 * sigma**2))  # (B, K, h) along v
-    return (gy[..., :, None] * gx[..., None, :]).to(torch.float32)
+    hm = gy[..., :, None] * gx[..., None, :]
+    return (hm * known[..., None, None]).to(torch.float32)
 
 
 def combine_stacks(stack_heatmaps) -> torch.Tensor:

@@ -121,11 +121,30 @@ class StackedHourglass(nn.Module):
         return None if logits is None else torch.sigmoid(logits)
 
 
-def heatmap_loss(stack_logits: list[torch.Tensor], target: torch.Tensor) -> torch.Tensor:
-    """Intermediate supervision: mean over stacks of the mean BCE against Gaussian targets."""
-    return torch.stack([F.binary_cross_entropy_with_logits(l, target) for l in stack_logits]).mean()
+def _all_present(present) -> bool:
+    return present is None or bool(present.all())
 
 
-def visibility_loss(logits: torch.Tensor, visible: torch.Tensor) -> torch.Tensor:
-    """Mean BCE of the (B, 2) visibility logits against the 0/1 labels (1: seen in the image)."""
-    return F.binary_cross_entropy_with_logits(logits, visible.to(logits.dtype))
+def heatmap_loss(stack_logits: list[torch.Tensor], target: torch.Tensor,
+                 present: torch.Tensor | None = None) -> torch.Tensor:
+    """Intermediate supervision: mean over stacks of the mean BCE against Gaussian targets.
+
+    ``present`` (B, K), 0 for a key point the annotation left out (a photo's unlabelled tip): that
+    channel is left out of the mean, since its target says nothing about where the point is. When
+    every point is present the loss is computed exactly as before (rendered datasets)."""
+    if _all_present(present):
+        return torch.stack([F.binary_cross_entropy_with_logits(l, target) for l in stack_logits]).mean()
+    w = present.to(target.dtype)[..., None, None].expand_as(target)
+    n = w.sum().clamp_min(1.0)
+    return torch.stack([(F.binary_cross_entropy_with_logits(l, target, reduction="none") * w).sum() / n
+                        for l in stack_logits]).mean()
+
+
+def visibility_loss(logits: torch.Tensor, visible: torch.Tensor, present: torch.Tensor | None = None) -> torch.Tensor:
+    """Mean BCE of the (B, 2) visibility logits against the 0/1 labels (1: seen in the image); an
+    absent key point (``present`` 0: not labelled) is not a "hidden" label and is left out."""
+    if _all_present(present):
+        return F.binary_cross_entropy_with_logits(logits, visible.to(logits.dtype))
+    w = present.to(logits.dtype)
+    bce = F.binary_cross_entropy_with_logits(logits, visible.to(logits.dtype), reduction="none")
+    return (bce * w).sum() / w.sum().clamp_min(1.0)

@@ -3,7 +3,17 @@
 * key point error: Euclidean distance in pixels of the 256 x 256 image (Table I: e_top, e_tip);
 * phi error: |wrap(phi_pred - phi_gt)| with phi from the two key points
   (:func:`straw3d.geometry.rotations.phi_from_keypoints`, the paper's arctan as atan2);
-* orientation error epsilon = acos(V_pred . V_gt) (:func:`~straw3d.geometry.rotations.angular_error_deg`).
+* orientation error epsilon = acos(V_pred . V_gt) (:func:`~straw3d.geometry.rotations.angular_error_deg`),
+  against the folded ground truth (:func:`orientation_errors`).
+
+A view from the calyx side (theta < 0, ``render.views`` / a theta grid below 0; docs/conventions.md,
+"Folded theta") is scored as the paper can score it: its key point and contour distances are (up to
+the berry's own asymmetry and perspective) those of the view at |theta|, so the numerical formula and
+the theta regressor predict theta in [0, 90];
+theta is compared folded (|theta_gt|, :func:`paper_theta`) and epsilon against the folded ground
+truth direction (V mirrored through the image plane onto the tip side, V_z <= 0), which the baseline
+is trained to regress too (:mod:`straw3d.train.trainer`). On views with theta >= 0 the folds are the
+identity, so the paper's datasets train and score exactly as before.
 
 phi is undefined at theta = 90 deg (the berry points at the camera: top and tip project to the same
 pixel), so e_phi is summarised over the views with theta < 90 deg (:func:`phi_defined`; the
@@ -22,7 +32,8 @@ from __future__ import annotations
 import numpy as np
 
 from straw3d.geometry.contour import contour_distances
-from straw3d.geometry.rotations import angular_error_deg, direction_from_angles, phi_error_deg, phi_from_keypoints
+from straw3d.geometry.rotations import (angular_error_deg, direction_from_angles, fold_direction, fold_theta_deg,
+                                       phi_error_deg, phi_from_keypoints)
 from straw3d.geometry.theta_formula import VARIANTS, ThetaParams, calibrate_theta, theta_numerical
 
 # The names of the paper's two learnt methods in the report (the numerical ones are named per variant).
@@ -34,23 +45,48 @@ PHI_THETA_CUTOFF_DEG = 89.5
 
 
 def keypoint_errors(pred_px, gt_px) -> np.ndarray:
-    """(N, 2) distances in px of (top, tip) from (N, 2, 2) predictions and ground truth."""
+    """(N, 2) distances in px of (top, tip) from (N, 2, 2) predictions and ground truth.
+
+    A ground-truth key point that is absent (a photo's point left unlabelled: NaN from the loader)
+    has a NaN error: there is nothing to score it against. :func:`summary_present` leaves it out
+    and counts it."""
     return np.linalg.norm(np.asarray(pred_px, float) - np.asarray(gt_px, float), axis=-1)
 
 
 def phi_errors(pred_px, phi_gt_deg) -> np.ndarray:
+    """e_phi per view; NaN where the ground-truth phi is NaN (it needs both key points)."""
     p = np.asarray(pred_px, float)
     return phi_error_deg(phi_from_keypoints(p[:, 0], p[:, 1]), phi_gt_deg)
 
 
+def summary_present(values, absent) -> dict:
+    """:func:`summary` of the values whose ground truth is there, plus ``n_absent``: how many were
+    left out because the annotation has no such key point (``absent`` True). An absent point is not
+    an error of 0 nor of any size -- counting it either way would move the median -- so it is
+    left out and reported beside the median."""
+    v = np.asarray([np.nan if x is None else x for x in values], float)
+    a = np.asarray(absent, bool).reshape(v.shape)
+    return {**summary(v[~a]), "n_absent": int(a.sum())}
+
+
 def phi_defined(theta_gt_deg) -> np.ndarray:
-    """True where phi is defined: ground-truth theta < 90 deg (below PHI_THETA_CUTOFF_DEG)."""
-    return np.asarray(theta_gt_deg, float) < PHI_THETA_CUTOFF_DEG
+    """True where phi is defined: ground-truth |theta| < 90 deg (below PHI_THETA_CUTOFF_DEG; at
+    theta = -90 the tip points straight away from the camera, phi is undefined there too)."""
+    return paper_theta(theta_gt_deg) < PHI_THETA_CUTOFF_DEG
+
+
+def paper_theta(theta_gt_deg) -> np.ndarray:
+    """The theta the paper's methods estimate and its metrics compare: |theta| in [0, 90]."""
+    return fold_theta_deg(theta_gt_deg)
 
 
 def orientation_errors(v_pred, v_gt) -> np.ndarray:
-    """epsilon [deg] = acos(V_pred . V_gt) per row of (N, 3) directions (normalised first)."""
-    return angular_error_deg(v_pred, v_gt)
+    """epsilon [deg] = acos(V_pred . fold(V_gt)) per row of (N, 3) directions (normalised first):
+    the ground truth mirrored onto the tip side (V_z <= 0,
+    :func:`~straw3d.geometry.rotations.fold_direction`), so a calyx-side view at theta = -30 is
+    scored against the theta = +30 direction the paper's methods predict. The identity on every
+    view with theta >= 0 (the prediction is never folded: a direct regressor is scored as it is)."""
+    return angular_error_deg(v_pred, fold_direction(v_gt))
 
 
 def contour_features(masks, keypoints_px) -> np.ndarray:

@@ -113,15 +113,21 @@ def regressor_keypoints(batch, jitter_px: float, gen: torch.Generator | None) ->
 
 def step_loss(kind, model, batch, cfg, gen):
     if kind == "keypoints":
+        present = batch.get("present")  # 0: a photo's key point left unlabelled, out of the loss
         if not cfg.get("visibility_weight"):
-            return heatmap_loss(model(batch["image"]), batch["heatmaps"])
+            return heatmap_loss(model(batch["image"]), batch["heatmaps"], present)
         stacks, vis = model.forward_with_visibility(batch["image"])
-        return heatmap_loss(stacks, batch["heatmaps"]) + cfg["visibility_weight"] * visibility_loss(vis, batch["visible"])
+        return (heatmap_loss(stacks, batch["heatmaps"], present)
+                + cfg["visibility_weight"] * visibility_loss(vis, batch["visible"], present))
+    # The paper's targets are folded (docs/conventions.md, "Folded theta"): a calyx-side view
+    # (theta < 0) teaches |theta| and the direction mirrored onto the tip side (V_z <= 0), what the
+    # metrics score (train/metrics.py); the identity on views with theta >= 0.
     if kind == "theta":
-        theta = torch.deg2rad(batch["angles"][:, 1])
+        theta = torch.deg2rad(batch["angles"][:, 1]).abs()
         pred = model(batch["image"], regressor_keypoints(batch, cfg["keypoint_jitter_px"], gen))
         return torch.nn.functional.mse_loss(pred, theta)
-    return torch.nn.functional.mse_loss(model(batch["image"]), batch["direction"])
+    d = batch["direction"]
+    return torch.nn.functional.mse_loss(model(batch["image"]), torch.cat([d[:, :2], -d[:, 2:].abs()], dim=1))
 
 
 def _versions():

@@ -8,13 +8,17 @@ training data (recorded in its ``run.json``). Rows of the table:
 * a run trained on ``TEST`` itself (real -> real, the paper's Straw2D protocol) is scored on its
   fold's held-out photos, as ``evaluate`` always does;
 * a run trained elsewhere (synthetic -> real) is scored on every sample of ``TEST``; refused when
-  ``TEST`` shares berry ids with the run's training berries (that would be no test at all);
+  ``TEST`` shares berry ids with the run's training berries (that would be no test at all), unless
+  ``--held-out-only`` (``held_out_only``): then only the samples of ``TEST`` whose berries are in
+  the run's held-out fold are scored (a run trained on another render config of the same berries);
 * that run is also scored on its own held-out berries (synthetic -> synthetic) when its training
   dataset is still where ``run.json`` says, with the same manifest hash.
 
 Scored: Table I's e_top and e_tip (px of the 256 crop) and e_phi (deg), with phi of the ground
 truth from the annotated key points where there is no pose (exactly the rendered phi where there
-is, docs/conventions.md). There is no theta on a photo, so epsilon and the theta methods are not
+is, docs/conventions.md). A key point the annotation left out (absent, docs/dataset_format.md) is
+left out of that point's error, and a view missing either point out of e_phi; the table says how
+many were left out. There is no theta on a photo, so epsilon and the theta methods are not
 computed here: nothing is filled in. The paper's Straw3D and Straw2D figures are printed beside
 ours, labelled as its data.
 """
@@ -35,11 +39,13 @@ from straw3d.errors import InputError
 from straw3d.geometry.rotations import phi_from_keypoints
 from straw3d.train import metrics
 
-# Table I, Straw2D row, as quoted in issue 13 (the issue gives e_top ~ 19 px and e_tip ~ 9 px; the
-# std and e_phi of that row are not transcribed here: read them in the paper).
+# Table I, Straw2D row (median ± std), as quoted in issue 21. The paper's text gives the top's error
+# on Straw2D as "19 px"; its own Table I prints 14.91 ± 9.45 px. The two disagree: we quote the
+# table, whose row has its spreads, and note the text's figure beside it.
 PAPER_STRAW2D = {"source": "Le Louedec & Cielniak, Table I, Straw2D row (500 real in-field berries), "
-                           "as quoted in issue 13: approximate, std and e_phi not transcribed",
-                 "e_top_px": 19.0, "e_tip_px": 9.0}
+                           "as quoted in issue 21; the paper's text says 19 px for e_top, its Table I 14.91",
+                 "e_tip_px": [9.25, 4.20], "e_top_px": [14.91, 9.45], "e_phi_deg": [14.53, 39.85],
+                 "e_top_px_in_text": 19.0}
 REAL, SYNTHETIC = "real", "synthetic"
 
 
@@ -80,13 +86,15 @@ def load_test_set(data_dir, berries=None) -> dict:
     if len(sizes) != 1:
         raise InputError(data_dir, f"samples have different image sizes {sorted(sizes)}")
     t = [sample_targets(s) for s in samples]
-    kp = np.stack([x["keypoints"] for x in t]).astype(float)
+    kp = np.stack([x["keypoints"] for x in t]).astype(float)  # NaN rows: absent key points
+    absent = np.stack([x["present"] for x in t]) == 0
     pose = np.array([bool(x["pose_known"]) for x in t])
-    phi = np.where(pose, [x["angles"][0] for x in t], phi_from_keypoints(kp[:, 0], kp[:, 1]))
+    with np.errstate(invalid="ignore"):  # phi of a view with an absent point is NaN: not scored
+        phi = np.where(pose, [x["angles"][0] for x in t], phi_from_keypoints(kp[:, 0], kp[:, 1]))
     return {
         "keys": [s.key for s in samples], "berry": [s.meta["berry_id"] for s in samples],
         "images": torch.from_numpy(np.stack([s.rgb for s in samples]).transpose(0, 3, 1, 2).copy()).float() / 255.0,
-        "kp": kp, "phi": phi.astype(float), "pose_known": pose,
+        "kp": kp, "absent": absent, "phi": phi.astype(float), "pose_known": pose,
         "masked": np.array([s.mask is not None for s in samples]),
         "calyx_masked": np.array([bool(s.meta.get("calyx_masked")) for s in samples]),
         "size": float(samples[0].rgb.shape[1]),
@@ -94,15 +102,20 @@ def load_test_set(data_dir, berries=None) -> dict:
 
 
 def _train_keypoint_mean(data_dir, berries) -> np.ndarray | None:
-    """Mean ground-truth key points (2, 2) of the training berries, from their json alone."""
+    """Mean ground-truth key points (2, 2) of the training berries, from their json alone; each
+    key point's mean over the views where it is annotated (absent points are null)."""
     kps = []
     wanted = set(berries)
     for path in shard_paths(data_dir, wanted):
         for _, members in iter_records(path):
             meta = json.loads(members["json"])
             if meta.get("berry_id") in wanted:
-                kps.append([meta["keypoints"][n][:2] for n in ("top", "tip")])
-    return np.mean(np.asarray(kps, float), axis=0) if kps else None
+                kps.append([[np.nan if c is None else c for c in meta["keypoints"][n][:2]]
+                            for n in ("top", "tip")])
+    kps = np.asarray(kps, float)
+    if not kps.size or np.isnan(kps).all(axis=0).any():
+        return None
+    return np.nanmean(kps, axis=0)
 
 
 def _predict(run, images, size, bs: int = 16) -> np.ndarray:
@@ -120,24 +133,63 @@ def _training_dataset(run) -> Path | None:
         return None
 
 
+def bootstrap_median(values, n_boot: int = 2000, seed: int = 0, level: float = 0.95) -> dict:
+    """The median of ``values`` and a percentile bootstrap interval of it (seeded).
+
+    ``values``: (n,) or (n, m); a row is one unit of resampling (one crop; with m columns its
+    errors under m seeds, kept together, so the interval is over crops, not over seeds). Rows are
+    drawn with replacement ``n_boot`` times; the median of each draw's finite values gives the
+    distribution whose ``(1 - level) / 2`` and ``(1 + level) / 2`` quantiles are the interval.
+    NaN (and None: an absent key point) is left out; ``n`` counts the finite values."""
+    v = np.asarray([[np.nan if x is None else x for x in np.atleast_1d(row)] for row in values], float)
+    if v.ndim == 1:
+        v = v[:, None]
+    v = v[np.isfinite(v).any(axis=1)]
+    out = {"n": int(np.isfinite(v).sum()), "n_units": int(len(v)), "n_boot": int(n_boot), "seed": int(seed),
+           "level": float(level), "median": None, "lo": None, "hi": None}
+    if not len(v):
+        return out
+    idx = np.random.default_rng(int(seed)).integers(0, len(v), size=(int(n_boot), len(v)))
+    meds = np.nanmedian(v[idx].reshape(int(n_boot), -1), axis=1)
+    lo, hi = np.quantile(meds, [(1 - level) / 2, (1 + level) / 2])
+    out.update(median=float(np.nanmedian(v)), lo=float(lo), hi=float(hi))
+    return out
+
+
+def _err(x) -> float | None:
+    """An error as report.json keeps it: None where the ground truth is absent (JSON has no NaN)."""
+    return float(x) if np.isfinite(x) else None
+
+
 def _score(run, test: dict, where: str, trivial_kp) -> list[dict]:
     pred = _predict(run, test["images"], test["size"])
     e = metrics.keypoint_errors(pred, test["kp"])
     e_phi = metrics.phi_errors(pred, test["phi"])
-    triv = None if trivial_kp is None else metrics.keypoint_errors(np.broadcast_to(trivial_kp, pred.shape), test["kp"])
+    const = None if trivial_kp is None else np.broadcast_to(trivial_kp, pred.shape)
+    triv = None if const is None else metrics.keypoint_errors(const, test["kp"])
+    triv_phi = None if const is None else metrics.phi_errors(const, test["phi"])
     fold = run.record["fold"]["fold"]
+    absent = test["absent"]
     return [{"key": k, "berry_id": b, "run": str(run.path), "fold": fold, "tested_on": where,
              "pred_top": pred[i, 0].tolist(), "pred_tip": pred[i, 1].tolist(),
-             "e_top": float(e[i, 0]), "e_tip": float(e[i, 1]), "e_phi": float(e_phi[i]),
-             "e_top_trivial": None if triv is None else float(triv[i, 0]),
-             "e_tip_trivial": None if triv is None else float(triv[i, 1]),
+             "top_absent": bool(absent[i, 0]), "tip_absent": bool(absent[i, 1]),
+             "e_top": _err(e[i, 0]), "e_tip": _err(e[i, 1]), "e_phi": _err(e_phi[i]),
+             "e_top_trivial": None if triv is None else _err(triv[i, 0]),
+             "e_tip_trivial": None if triv is None else _err(triv[i, 1]),
+             "e_phi_trivial": None if triv_phi is None else _err(triv_phi[i]),
              "masked": bool(test["masked"][i]), "calyx_masked": bool(test["calyx_masked"][i])}
             for i, (k, b) in enumerate(zip(test["keys"], test["berry"]))]
 
 
-def evaluate_transfer(data_dir, run_dirs, out_dir, progress: bool = True, device: str = "auto") -> dict:
+def evaluate_transfer(data_dir, run_dirs, out_dir, progress: bool = True, device: str = "auto",
+                      held_out_only: bool = False) -> dict:
     """Score key point runs on ``data_dir`` (and on their own held-out data); writes report.md,
-    report.json and transfer_errors.png in ``out_dir``; returns the result."""
+    report.json and transfer_errors.png in ``out_dir``; returns the result.
+
+    ``held_out_only`` (``straw3d evaluate --held-out-only``): a run trained on another dataset is
+    scored only on the samples of ``data_dir`` whose berries are in that run's held-out fold (by
+    berry id), e.g. a run trained on one render config scored on another config of the same
+    berries. Without it such a run is refused (the other berries were its training data)."""
     from tqdm import tqdm
 
     from straw3d.train.predict import load_run
@@ -182,13 +234,17 @@ def evaluate_transfer(data_dir, run_dirs, out_dir, progress: bool = True, device
             jobs.append((test_desc, data_dir, fold["test_berries"], "held-out folds"))
         else:
             shared = sorted(test_berries & set(fold["train_berries"]))
-            if shared:
+            if held_out_only:  # only the berries the run never saw: its training ones are left out
+                jobs += _held_out_jobs(run, fold, test_berries, train_desc, train_dir, test_desc, data_dir)
+            elif shared:
                 raise InputError(Path(run.path) / "run.json",
                                  f"was trained on another dataset that shares berries {shared[:5]} with the test set "
-                                 f"{data_dir}: scoring it there would test on training data", field="dataset")
-            if train_dir is not None:
-                jobs.append((train_desc, train_dir, fold["test_berries"], "held-out folds"))
-            jobs.append((test_desc, data_dir, None, "all samples"))
+                                 f"{data_dir}: scoring it there would test on training data (to score it on the "
+                                 f"berries of its held-out fold only, pass --held-out-only)", field="dataset")
+            else:
+                if train_dir is not None:
+                    jobs.append((train_desc, train_dir, fold["test_berries"], "held-out folds"))
+                jobs.append((test_desc, data_dir, None, "all samples"))
         for desc, path, berries, subset in jobs:
             label = (train_desc["sha256"], desc["sha256"], subset)
             g = groups.setdefault(label, {"trained_on": train_desc, "tested_on": desc, "subset": subset,
@@ -203,6 +259,7 @@ def evaluate_transfer(data_dir, run_dirs, out_dir, progress: bool = True, device
 
     result = {
         "mode": "trained_on_tested_on", "dataset": test_desc["path"], "dataset_manifest_sha256": test_desc["sha256"],
+        "held_out_only": bool(held_out_only),
         "test_dataset": test_desc, "table": table, "skipped_runs": skipped_runs,
         "paper": {"straw3d": {k: PAPER_RESULTS[k] for k in ("source", "e_top_px", "e_tip_px", "e_phi_deg")},
                   "straw2d": PAPER_STRAW2D},
@@ -218,6 +275,25 @@ def evaluate_transfer(data_dir, run_dirs, out_dir, progress: bool = True, device
     atomic.write_json(out_dir / "report.json", result)
     atomic.write_text(out_dir / "report.md", markdown(result))
     return result
+
+
+HELD_OUT_BERRIES = "the run's held-out berries"
+
+
+def _held_out_jobs(run, fold, test_berries, train_desc, train_dir, test_desc, data_dir) -> list[tuple]:
+    """--held-out-only: the run's own held-out fold (when its dataset is found) and the samples of
+    ``data_dir`` of the berries in that fold; refused for a split by image (a berry's views are
+    then in training too) and when ``data_dir`` has none of those berries."""
+    if fold.get("grouped_by", "berry") != "berry":
+        raise InputError(Path(run.path) / "run.json", "--held-out-only selects by berry id, and this run's split "
+                         f"is by {fold['grouped_by']}: its held-out berries were seen in training from other views",
+                         field="fold")
+    held = sorted(test_berries & set(fold["test_berries"]))
+    if not held:
+        raise InputError(data_dir, f"--held-out-only: none of the berries held out by {run.path} "
+                                   f"({fold['test_berries'][:5]}) is in this dataset", field="--held-out-only")
+    jobs = [(train_desc, train_dir, fold["test_berries"], "held-out folds")] if train_dir is not None else []
+    return jobs + [(test_desc, data_dir, held, HELD_OUT_BERRIES)]
 
 
 def _row_order(g: dict):
@@ -236,10 +312,27 @@ def _row(g: dict) -> dict:
         "trained_on": g["trained_on"], "tested_on": g["tested_on"], "subset": g["subset"],
         "runs": g["runs"], "folds": sorted(set(g["folds"])), "n_scores": len(rows), "n_views": len(views),
         "n_berries": len(berries), "n_masked": len(masked), "n_calyx_masked": len(calyx),
-        "e_top": metrics.summary([r["e_top"] for r in rows]), "e_tip": metrics.summary([r["e_tip"] for r in rows]),
-        "e_phi": metrics.summary([r["e_phi"] for r in rows]),
-        "trivial": {n: metrics.summary([r[f"{n}_trivial"] for r in triv]) for n in ("e_top", "e_tip")} if triv else None,
+        **{f"e_{n}": metrics.summary_present([r[f"e_{n}"] for r in rows], [_absent(r, n) for r in rows])
+           for n in ("top", "tip")},
+        "e_phi": metrics.summary_present([r["e_phi"] for r in rows],
+                                         [_absent(r, "top") or _absent(r, "tip") for r in rows]),
+        "trivial": {n: metrics.summary([r.get(f"{n}_trivial") for r in triv]) for n in ("e_top", "e_tip", "e_phi")}
+        if triv else None,
     }
+
+
+def _absent(row: dict, name: str) -> bool:
+    return bool(row.get(f"{name}_absent"))  # rows of reports written before absent points: none
+
+
+def _left_out(r: dict) -> str:
+    """'' or what a row left out for absent key points, e.g. ' (key points not labelled, left out:
+    0 top, 2 tip; e_phi over 22 of 24 views)'."""
+    n = {k: (r[k] or {}).get("n_absent", 0) for k in ("e_top", "e_tip", "e_phi")}
+    if not any(n.values()):
+        return ""
+    return (f" (key points not labelled, left out: {n['e_top']} top, {n['e_tip']} tip; "
+            f"e_phi over {r['n_scores'] - n['e_phi']} of {r['n_scores']} views)")
 
 
 def _ms(s) -> str:
@@ -255,7 +348,7 @@ def _summary_line(r: dict) -> str:
     return (f"  trained on {r['trained_on']['domain']} {r['trained_on']['name']} -> tested on "
             f"{r['tested_on']['domain']} {r['tested_on']['name']} ({r['subset']}, {r['n_views']} views, "
             f"{r['n_masked']} masked): e_top {_ms(r['e_top'])} px, e_tip {_ms(r['e_tip'])} px, "
-            f"e_phi {_ms(r['e_phi'])} deg")
+            f"e_phi {_ms(r['e_phi'])} deg{_left_out(r)}")
 
 
 def markdown(result: dict) -> str:
@@ -274,6 +367,10 @@ def markdown(result: dict) -> str:
         lines += [f"Test set `{t['path']}` ({t['n_samples']} rendered samples, {t['n_berries']} berries).", ""]
     if t.get("note"):
         lines += [f"**Note on the test set:** {t['note']}", ""]
+    if result.get("held_out_only"):
+        lines += [f"**Held-out berries only** (`--held-out-only`): a run trained on another dataset is scored on the "
+                  f"samples of this one whose berries are in its own held-out fold (rows \"{HELD_OUT_BERRIES}\"), "
+                  "never on the berries it was trained on.", ""]
     lines += ["## Table I by training and test data (median ± std over all scored views)", "",
               "| trained on | tested on | views | berries / photos | masked | folds | e_top [px] | e_tip [px] | "
               "e_φ [deg] | trivial e_top / e_tip [px] |", "|---|---|---|---|---|---|---|---|---|---|"]
@@ -290,15 +387,22 @@ def markdown(result: dict) -> str:
                      f"{p3['e_top_px'][0]:.2f} ± {p3['e_top_px'][1]:.2f} | {p3['e_tip_px'][0]:.2f} ± "
                      f"{p3['e_tip_px'][1]:.2f} | {p3['e_phi_deg'][0]:.2f} ± {p3['e_phi_deg'][1]:.2f} | |")
     if REAL in domains:
-        lines.append(f"| paper: its Straw2D (500 real in-field berries) | its Straw2D | | | | | ≈ {p2['e_top_px']:.0f} | "
-                     f"≈ {p2['e_tip_px']:.0f} | not transcribed | |")
+        lines.append(f"| paper: its Straw2D (500 real in-field berries) | its Straw2D | | | | | "
+                     f"{p2['e_top_px'][0]:.2f} ± {p2['e_top_px'][1]:.2f} (text: {p2['e_top_px_in_text']:.0f}) | "
+                     f"{p2['e_tip_px'][0]:.2f} ± {p2['e_tip_px'][1]:.2f} | "
+                     f"{p2['e_phi_deg'][0]:.2f} ± {p2['e_phi_deg'][1]:.2f} | |")
     lines += ["", "**Different data.** The paper's rows are on *its* datasets (Straw3D: its own scans and renders, "
               "a 10-fold split over images; Straw2D: 500 in-field berries, background and calyx masked; the "
-              "Straw2D figures as quoted in issue 13, approximate). Ours are on the data named in each row. "
+              "Straw2D figures are Table I's row; the paper's text gives e_top as 19 px, its table 14.91). Ours are on the data named in each row. "
               "Compare trends, not digits.", "",
               "The trivial predictor is the mean key point of the run's training berries, placed on every test "
               "view: what a model has to beat. Views are the 256 × 256 crops; a real photo's crop is the render "
               "stage's square crop around the annotated berry (docs/real_images.md).", ""]
+    left = [f"{_domain(r['tested_on'])} ({r['subset']}){_left_out(r)}" for r in result["table"] if _left_out(r)]
+    if left:
+        lines += ["**Absent key points.** A key point the annotators did not label (docs/dataset_format.md, "
+                  "absent) has no ground truth: it is left out of that point's error, and the view out of e_φ, "
+                  "which needs both. " + "; ".join(left) + ".", ""]
     if result["skipped_runs"]:
         lines += ["Runs not scored here: " + "; ".join(f"`{s['run']}` ({s['kind']}: {s['reason']})"
                                                       for s in result["skipped_runs"]), ""]
@@ -317,7 +421,7 @@ def _figure(groups: dict, path: Path) -> str:
               f"{len({r['key'] for r in g['rows']})} views)" for g in ordered]
     fig, axes = plt.subplots(1, 3, figsize=(12, 0.7 * len(ordered) + 2.2))
     for ax, name, unit in zip(axes, ("e_top", "e_tip", "e_phi"), ("px", "px", "deg")):
-        data = [[r[name] for r in g["rows"]] for g in ordered]
+        data = [[r[name] for r in g["rows"] if r[name] is not None] for g in ordered]  # absent: not scored
         ax.boxplot(data, orientation="horizontal", showmeans=True, widths=0.6,
                    medianprops={"color": "C3", "linewidth": 2})
         ax.set_yticks(range(1, len(ordered) + 1), labels if ax is axes[0] else [""] * len(ordered), fontsize=7)

@@ -1,7 +1,7 @@
 """``straw3d import-annotations``: annotated photos -> a Straw3D dataset folder of key-point-only samples.
 
 Read (one reader per format) -> check everything that can be checked before a pixel is cut (image
-files exist and have the size the annotations state, every berry has both key points inside the
+files exist and have the size the annotations state, every berry has its key points inside the
 image, the label mapping names real points) -> per berry: the square crop, resampled to
 ``image_size``, key points moved by the crop's affine, the fruit mask from a polygon, an RLE or a
 mask file (otherwise ``masked: false`` and no mask member) -> one shard series per photo ->
@@ -9,13 +9,15 @@ contact sheets -> manifest -> ``verify``. Everything is written to a temporary f
 place at the end, so a failed import leaves no half-written dataset.
 
 The sample format is docs/dataset_format.md's, with ``ground_truth: "keypoints_only"``: no R, t,
-angles or direction, because a photo has none (docs/real_images.md).
+angles or direction, because a photo has none (docs/real_images.md). A key point the annotation
+leaves out is written ``[null, null, 0]`` (absent: not seen, and no position made up) and counted
+per key point in the manifest (``extra.n_absent``).
 """
 
 from __future__ import annotations
 
 import hashlib
-from pathlib import Path
+from pathlib import Path, PurePosixPath, PureWindowsPath
 
 import numpy as np
 
@@ -91,7 +93,7 @@ def check_photos(photos: list[PhotoRecord], masks_dir=None) -> None:
         photo.declared_size = size
         kept = []
         for b in photo.berries:
-            out = [r for r, (u, v, _) in (("top", b.top), ("tip", b.tip)) if not in_image(u, v, size)]
+            out = [r for r, (u, v, _) in b.points().items() if not in_image(u, v, size)]
             if out:
                 photo.problems.append(Problem(str(photo.annotation_file), b.annotation,
                                               f"point outside the image: {', '.join(out)} on a {size[0]}x{size[1]} image"))
@@ -119,7 +121,11 @@ def _mask_file(photo: PhotoRecord, masks_dir, size) -> tuple[np.ndarray, str]:
 
 
 def _photo_ids(photos: list[PhotoRecord]) -> list[str]:
-    """Ids from the photos' file names; a clash gets a short hash of the annotation file's path."""
+    """Ids from the photos' file names; a clash gets a short hash of the annotation file's path.
+
+    An id is a berry id (``[a-z0-9_-]+``, docs/dataset_format.md): it names the shards, the sample
+    keys and the contact sheet's file, so it is lower-cased and sanitised (``IMG 0042.JPG`` ->
+    ``img-0042``). What a person reads keeps the photo's own name: :func:`photo_display_name`."""
     base = [photo_id(p.name) for p in photos]
     out = []
     for p, b in zip(photos, base):
@@ -128,6 +134,21 @@ def _photo_ids(photos: list[PhotoRecord]) -> list[str]:
             b = f"{b}-{tag}"
         out.append(b)
     return out
+
+
+def photo_display_name(photo: PhotoRecord, pid: str) -> str:
+    """The photo's file name as its owner knows it (``IMG_0042.JPG``: case and characters kept,
+    folders dropped, Windows paths too); ``pid`` when the annotation names no file."""
+    name = str(photo.name or "")
+    return (PureWindowsPath(name).name if "\\" in name else PurePosixPath(name).name) or pid
+
+
+def sheet_title(photo: PhotoRecord, pid: str, n_berries: int) -> str:
+    """A photo's contact sheet title: its own file name, how many berries, and its id (the shard
+    and sample key prefix, and the sheet's file name) when that is not simply the name's stem."""
+    name = photo_display_name(photo, pid)
+    title = f"{name}: {n_berries} {'berry' if n_berries == 1 else 'berries'}"
+    return title if pid in (name, PurePosixPath(name).stem) else f"{title}, id {pid}"
 
 
 def crop_berries(photo: PhotoRecord, pid: str, rgb: np.ndarray, margin: float, out: int, background,
@@ -153,15 +174,13 @@ def crop_berries(photo: PhotoRecord, pid: str, rgb: np.ndarray, margin: float, o
             if not m.any():
                 raise InputError(photo.annotation_file, f"{b.annotation}: the mask is empty in its crop")
             crop[m == 0] = bg
-        kp = win.to_crop([b.top[:2], b.tip[:2]])
         outline = b.box if b.box is not None else b.extent()
         box = win.corners_to_crop([outline[:2], outline[2:]]).ravel()
         pad = win.padding(*size)
         meta = {
             "format_version": FORMAT_VERSION, "berry_id": pid, "view_index": i, "image_size": [out, out],
             "ground_truth": KEYPOINTS_ONLY,
-            "keypoints": {"top": [float(kp[0, 0]), float(kp[0, 1]), int(b.top[2])],
-                          "tip": [float(kp[1, 0]), float(kp[1, 1]), int(b.tip[2])]},
+            "keypoints": {r: _crop_keypoint(win, p) for r, p in (("top", b.top), ("tip", b.tip))},
             "masked": m is not None, "calyx_masked": bool(b.holes and m is not None),
             "background": [int(c) for c in background],
             "box": [float(v) for v in box],
@@ -170,7 +189,8 @@ def crop_berries(photo: PhotoRecord, pid: str, rgb: np.ndarray, margin: float, o
             "source": {"format": fmt, "photo": photo.name, "annotation_file": _rel(photo.annotation_file, root),
                        "image": _rel(photo.image_path, root) if photo.image_path is not None else "embedded (imageData)",
                        "annotation": b.annotation, "photo_size": list(size), "mask": mask_source if m is not None else None,
-                       "keypoints_px": {"top": [float(b.top[0]), float(b.top[1])], "tip": [float(b.tip[0]), float(b.tip[1])]}},
+                       "keypoints_px": {r: None if p is None else [float(p[0]), float(p[1])]
+                                        for r, p in (("top", b.top), ("tip", b.tip))}},
         }
         # Only when the file had them (a Straw3D export of a scene dataset): other imports unchanged.
         if b.picking_point is not None:
@@ -180,6 +200,16 @@ def crop_berries(photo: PhotoRecord, pid: str, rgb: np.ndarray, margin: float, o
             meta["source"]["occlusion"] = b.occlusion
         samples.append(Sample(sample_key(pid, i), crop, m, meta))
     return samples
+
+
+def _crop_keypoint(win, p) -> list:
+    """``[u, v, visible]`` in the crop; an absent point (None) is ``[None, None, 0]``: not seen
+    (visibility 0, as COCO and YOLO-pose mark an unlabelled point) and no coordinates, because
+    none was annotated and any number written there would be read as a position."""
+    if p is None:
+        return [None, None, 0]
+    (u, v), = win.to_crop([p[:2]])
+    return [float(u), float(v), int(p[2])]
 
 
 def _rel(path, root: Path | None) -> str:
@@ -200,12 +230,15 @@ def import_annotations(inputs, fmt: str, top: str, tip: str, out_dir, images_dir
                        calyx_label: str = "calyx", skip_bad: bool = False, overwrite: bool = False,
                        licence: str = "", attribution: str = "", note: str = "", progress: bool = True) -> dict:
     """Import annotated photos into the dataset folder ``out_dir``; returns a summary dict
-    (``n_photos``, ``n_samples``, ``n_masked``, ``skipped``: the problems skipped under ``skip_bad``).
+    (``n_photos``, ``n_samples``, ``n_masked``, ``n_absent``: per key point name the berries whose
+    point was not labelled, ``skipped``: the problems skipped under ``skip_bad``).
 
-    Without ``skip_bad`` any problem (missing image, point outside the image, a berry without
-    both key points, an unreadable annotation) raises :class:`InputError` listing all of them and
-    nothing is written; with it, the affected photos or berries are left out, counted, and listed
-    in the manifest (``extra.skipped``). An unknown label mapping always raises.
+    A berry with one key point not labelled is imported with that point absent: it is what the
+    annotator saw, not a broken annotation. Without ``skip_bad`` any problem (missing image, point
+    outside the image, a berry with no key point at all, an unreadable annotation) raises
+    :class:`InputError` listing all of them and nothing is written; with it, the affected photos
+    or berries are left out, counted, and listed in the manifest (``extra.skipped``). An unknown
+    label mapping always raises.
     """
     from tqdm import tqdm
 
@@ -239,6 +272,7 @@ def import_annotations(inputs, fmt: str, top: str, tip: str, out_dir, images_dir
                                                           if problems else ""))
     root = Path.cwd().resolve()
     n_samples = n_masked = n_calyx = 0
+    n_absent = {r: sum(r in b.absent for p, _ in photos_ids for b in p.berries) for r in ("top", "tip")}
     with atomic.atomic_dir(out_dir, overwrite=overwrite) as tmp:
         infos, berries = [], []
         for photo, pid in tqdm(photos_ids, desc="import", unit="photo", disable=not progress):
@@ -246,7 +280,7 @@ def import_annotations(inputs, fmt: str, top: str, tip: str, out_dir, images_dir
                                    fmt, root)
             infos += write_berry_shards(samples, tmp / SHARDS_DIR, pid)
             sheet = f"{CONTACT_SHEETS_DIR}/{pid}.png"
-            contact_sheet(samples, tmp / sheet, title=f"{pid}: {len(samples)} berries")
+            contact_sheet(samples, tmp / sheet, title=sheet_title(photo, pid, len(samples)))
             digest = (hashlib.sha256(photo.image_bytes).hexdigest() if photo.image_bytes is not None
                       else hashlib.sha256(photo.image_path.read_bytes()).hexdigest())
             n_samples += len(samples)
@@ -261,6 +295,7 @@ def import_annotations(inputs, fmt: str, top: str, tip: str, out_dir, images_dir
         skipped = [p.to_dict() for p in problems]
         extra = {"source": "import-annotations", "ground_truth": KEYPOINTS_ONLY, "format": fmt,
                  "n_photos": len(photos_ids), "n_masked": n_masked, "n_calyx_masked": n_calyx,
+                 "n_absent": n_absent,
                  "n_skipped": len(skipped), "skipped": skipped, "n_ignored": len(ignored), "ignored": [p.to_dict() for p in ignored[:1000]]}
         if note:
             extra["note"] = note
@@ -280,4 +315,4 @@ def import_annotations(inputs, fmt: str, top: str, tip: str, out_dir, images_dir
             raise Straw3DError(f"the imported dataset failed verification ({len(found)} problems), nothing was "
                                "written:\n  " + "\n  ".join(found[:MAX_LISTED]))
     return {"dataset": str(out_dir), "n_photos": len(photos_ids), "n_samples": n_samples, "n_masked": n_masked,
-            "skipped": skipped, "n_ignored": len(ignored)}
+            "n_absent": n_absent, "skipped": skipped, "n_ignored": len(ignored)}

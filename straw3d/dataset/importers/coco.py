@@ -1,8 +1,11 @@
 """COCO keypoints JSON (as CVAT, MMPose, Label Studio and ``straw3d export-coco`` write it).
 
 Read: ``images`` (``id``, ``file_name``, ``width``, ``height``), ``categories`` (``keypoints``: the
-point names, 0-based for ``--top``/``--tip`` indices) and ``annotations`` (``keypoints`` as
-``[x, y, v] * K`` with v = 0 not labelled, 1 labelled but hidden, 2 visible; ``bbox``
+point names ``--top``/``--tip`` name; ``index:N`` for the N-th, 0-based; a bare number is a name,
+never an index, so a category whose points are called "1".."5" maps as its labels say) and
+``annotations`` (``keypoints`` as ``[x, y, v] * K`` with v = 0 not labelled -- that key point is
+imported as absent, the berry kept; a berry with neither point labelled is a problem --, 1
+labelled but hidden, 2 visible; ``bbox``
 ``[x, y, w, h]``; ``segmentation`` as polygons or RLE, compressed or not; ``iscrowd``: CVAT
 marks its RLE masks so, which is why a crowd annotation with key points still counts as a berry).
 
@@ -151,15 +154,18 @@ def _berry(ann, idx, size, path, photo, ignored, picking=None) -> BerryRecord | 
     pts = {}
     for role, i in zip(("top", "tip"), idx):
         x, y, v = (float(t) for t in kps[3 * i:3 * i + 3])
-        if v <= 0:
-            photo.problems.append(Problem(str(path), what, f"berry without both key points: {role} (key point {i}) "
-                                                           "is not labelled (v = 0)"))
-            return None
+        if v <= 0:  # not labelled: the key point is absent, the berry is still data
+            pts[role] = None
+            continue
         if size[0] and size[1] and not in_image(x, y, size):
             photo.problems.append(Problem(str(path), what, f"point outside the image: {role} ({x:.1f}, {y:.1f}) "
                                                            f"on a {size[0]}x{size[1]} image"))
             return None
         pts[role] = (x, y, 1 if v >= 2 else 0)
+    if pts["top"] is None and pts["tip"] is None:
+        photo.problems.append(Problem(str(path), what, f"berry without key points: neither top (key point {idx[0]}) "
+                                                       f"nor tip (key point {idx[1]}) is labelled (v = 0)"))
+        return None
     box = None
     if isinstance(ann.get("bbox"), list) and len(ann["bbox"]) == 4:
         bx, by, bw, bh = (float(t) for t in ann["bbox"])
@@ -179,6 +185,11 @@ def _berry(ann, idx, size, path, photo, ignored, picking=None) -> BerryRecord | 
             rec.mask, rec.mask_source = rle_decode(seg), "rle"
     except (ValueError, TypeError) as e:
         photo.problems.append(Problem(str(path), what, f"segmentation is not a polygon list or an RLE: {e}"))
+        return None
+    if rec.absent and box is None and not rec.masked:
+        # Both points alone frame a crop; one point alone does not.
+        photo.problems.append(Problem(str(path), what, f"berry without a box: no bbox or segmentation, and its "
+                                                       f"{rec.absent[0]} is not labelled (v = 0)"))
         return None
     return rec
 

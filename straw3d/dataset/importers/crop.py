@@ -85,7 +85,10 @@ def _window_pixels(img: np.ndarray, win: CropWindow, fill) -> np.ndarray:
     return sub
 
 
-def _resize(img: np.ndarray, out: int) -> np.ndarray:
+def resize_square(img: np.ndarray, out: int) -> np.ndarray:
+    """A square image resampled to ``out`` x ``out``, as every crop is: area average when
+    shrinking, bilinear when growing (also the render's ``render.sensor`` window, so a rendered
+    crop is resampled exactly as an imported one)."""
     # INTER_AREA averages when shrinking (no aliasing of photo detail); both it and INTER_LINEAR
     # follow the pixel-centre mapping of the module docstring.
     interp = cv2.INTER_AREA if img.shape[0] > out else cv2.INTER_LINEAR
@@ -95,7 +98,7 @@ def _resize(img: np.ndarray, out: int) -> np.ndarray:
 def cut_rgb(photo_rgb: np.ndarray, win: CropWindow, fill) -> np.ndarray:
     """(out, out, 3) uint8 crop of an RGB photo; outside the photo: ``fill``."""
     fill = tuple(int(c) for c in fill)
-    return _resize(_window_pixels(photo_rgb, win, fill), win.out)
+    return resize_square(_window_pixels(photo_rgb, win, fill), win.out)
 
 
 def rasterise(win: CropWindow, polygons=(), holes=(), mask=None, box=None) -> np.ndarray:
@@ -134,4 +137,4 @@ def rasterise(win: CropWindow, polygons=(), holes=(), mask=None, box=None) -> np
 
 def resample_mask(window_mask: np.ndarray, out: int) -> np.ndarray:
     """(out, out) uint8 0/255: a crop pixel is fruit when at least half of it is."""
-    return np.where(_resize(window_mask.astype(np.float32), out) >= 0.5, 255, 0).astype(np.uint8)
+    return np.where(resize_square(window_mask.astype(np.float32), out) >= 0.5, 255, 0).astype(np.uint8)

@@ -7,6 +7,13 @@ not labelled as a key point or as the calyx, or only those named by ``--berry-la
 are ``point`` shapes labelled ``--top``/``--tip``; ``polygon`` shapes labelled ``--calyx-label``
 (default ``calyx``) are cut out of the berry holding their centre.
 
+``--top``/``--tip`` are point *labels*, also when they look like numbers: real files label their
+points "1".."5" (the greenhouse files of ``../shared/data/strawberrypose_greenhouse``: "2" is the
+top, "3" the tip), and reading ``--top 2`` as an index took the wrong point of every berry
+(issue 21). ``--top index:N`` takes the N-th point (0-based) inside each berry in file order.
+A berry with no point of one label inside it keeps that key point as *absent* (the annotator
+left it out); a berry with neither is a problem.
+
 What real files look like, and how each is handled:
 
 * ``group_id`` is usually ``null``: a point belongs to the berry whose shape contains it
@@ -99,25 +106,46 @@ def read_labelme(paths, mapping: KeypointMapping, images_dir=None, berry_labels=
                  calyx_label: str = "calyx") -> tuple[list[PhotoRecord], list[Problem]]:
     """Every LabelMe file of ``paths`` as a photo; (photos, ignored shapes)."""
     photos, ignored = [], []
-    names_mode = mapping._index(mapping.top) is None and mapping._index(mapping.tip) is None
-    if not names_mode and (mapping._index(mapping.top) is None or mapping._index(mapping.tip) is None):
-        raise InputError(None, "give --top and --tip both as point labels or both as indices", field="--tip")
-    labels: set = set()
+    index = {role: mapping.index_of(spec, role) for role, spec in mapping.specs()}
+    names_mode = index["top"] is None and index["tip"] is None
+    if not names_mode and None in index.values():
+        raise InputError(None, "give --top and --tip both as point labels or both as indices (index:N)", field="--tip")
+    if not names_mode and index["top"] == index["tip"]:
+        raise InputError(None, f"--top and --tip both name point index:{index['top']}", field="--tip")
+    labels: dict[Path, list[str]] = {}
     for path in paths:
         path = Path(path)
         doc = _load(path)
-        labels |= {s.get("label") for s in doc["shapes"] if isinstance(s, dict) and s.get("shape_type") == "point"}
-        photos.append(_photo(path, doc, mapping, names_mode, images_dir, berry_labels, calyx_label, ignored))
+        labels[path] = sorted({str(s["label"]) for s in doc["shapes"] if isinstance(s, dict)
+                               and s.get("shape_type") == "point" and s.get("label") is not None}, key=_label_order)
+        photos.append(_photo(path, doc, mapping, names_mode, index, images_dir, berry_labels, calyx_label, ignored))
     if names_mode:
-        for role, name in (("top", mapping.top), ("tip", mapping.tip)):
-            if photos and name not in labels:
-                raise InputError(photos[0].annotation_file.parent, f"unknown label mapping: no point shape is "
-                                 f"labelled {name!r} in any file (point labels: {sorted(l for l in labels if l)}); "
-                                 f"pass --{role} LABEL", field=f"--{role}")
+        for role, name in mapping.specs():
+            if photos and not any(name in ls for ls in labels.values()):
+                raise InputError(photos[0].annotation_file if len(photos) == 1 else photos[0].annotation_file.parent,
+                                 _unknown_label(role, name, labels), field=f"--{role}")
     return photos, ignored
 
 
-def _photo(path, doc, mapping, names_mode, images_dir, berry_labels, calyx_label, ignored) -> PhotoRecord:
+def _label_order(label: str):
+    """Numbers in numeric order ("2" before "10"), then the other labels alphabetically."""
+    return (0, int(label), "") if label.isdigit() else (1, 0, label)
+
+
+def _unknown_label(role: str, name: str, labels: dict) -> str:
+    """The message for a --top/--tip label that no file has: the labels each file has, and what to pass."""
+    listed = [f"{p.name}: {ls}" for p, ls in list(labels.items())[:5]]
+    if len(labels) > 5:
+        listed.append(f"... and {len(labels) - 5} more files")
+    every = sorted({l for ls in labels.values() for l in ls}, key=_label_order)
+    hint = f"pass --{role} with one of those labels" + (f", e.g. --{role} {every[0]}" if every else "")
+    if name.strip().isdigit():
+        hint += f"; for the point at 0-based position {name} inside each berry (file order), --{role} index:{name}"
+    return (f"unknown label mapping: no point shape is labelled {name!r} in any file (point labels per file: "
+            f"{'; '.join(listed)}); {hint}")
+
+
+def _photo(path, doc, mapping, names_mode, index, images_dir, berry_labels, calyx_label, ignored) -> PhotoRecord:
     where = str(path)
     size = (int(doc.get("imageWidth") or 0), int(doc.get("imageHeight") or 0))
     image_path_field = doc.get("imagePath") or ""
@@ -183,20 +211,20 @@ def _photo(path, doc, mapping, names_mode, images_dir, berry_labels, calyx_label
     if names_mode:
         _tie_named(pts, mapping, owners, found, where, photo)
     else:
-        i_top, i_tip = int(mapping.top), int(mapping.tip)
         owner_of = assign_nearest([p["xy"] for p in pts], regions)
         for j in range(len(recs)):
             mine = [p for p, o in zip(pts, owner_of) if o == j]  # file order within the berry
-            for role, i in (("top", i_top), ("tip", i_tip)):
+            for role, i in index.items():
                 if i < len(mine):
                     found[j][role] = mine[i]["uv"]
     for rec, got in zip(recs, found):
-        missing = [r for r in ("top", "tip") if r not in got]
-        if missing:
-            photo.problems.append(Problem(where, rec.annotation, f"berry without both key points: no "
-                                                                 f"{' or '.join(missing)} point inside it"))
+        if not got:
+            what = (f"no {mapping.top!r} or {mapping.tip!r} point inside it" if names_mode
+                    else "no point inside it")
+            photo.problems.append(Problem(where, rec.annotation, f"berry without key points: {what}"))
             continue
-        rec.top, rec.tip = got["top"], got["tip"]
+        # One point missing: the berry is kept and that key point is marked absent (None).
+        rec.top, rec.tip = got.get("top"), got.get("tip")
         photo.berries.append(rec)
     if calyx and photo.berries:
         kept = [Owner(box=b.box) for b in photo.berries]
@@ -223,9 +251,11 @@ def _tie_named(pts, mapping, owners, found, where, photo) -> None:
                                 [regions[j] for j in empty]):
         found[empty[j]].update(top=free["top"][i]["uv"], tip=free["tip"][k]["uv"])
         used |= {id(free["top"][i]), id(free["tip"][k])}
-    for role in ("top", "tip"):  # berries with one point given by group_id: the other by geometry
+    # Points not in a pair: to a berry that lacks that role (one given by group_id, or a berry whose
+    # other point the annotator left out), at most one per berry, by geometry.
+    for role in ("top", "tip"):
         rest = [p for p in by_role[role] if id(p) not in used]
-        lacking = [j for j in range(len(regions)) if found[j] and role not in found[j]]
+        lacking = [j for j in range(len(regions)) if role not in found[j]]
         for p, g in zip(rest, assign_unique([p["xy"] for p in rest], [regions[j] for j in lacking])):
             if g is not None:
                 found[lacking[g]][role] = p["uv"]

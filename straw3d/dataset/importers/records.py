@@ -37,11 +37,14 @@ class Problem:
 
 @dataclass
 class BerryRecord:
-    """One annotated berry. ``top``/``tip``: (u, v, visible) in photo pixel-centre coordinates."""
+    """One annotated berry. ``top``/``tip``: (u, v, visible) in photo pixel-centre coordinates, or
+    None when the annotation leaves that point out (COCO/YOLO ``v = 0``, LabelMe: no point of that
+    label in the berry). An unlabelled point is data -- the annotator saw no tip -- so the berry is
+    kept with the point marked absent rather than dropped; a berry with neither point is a problem."""
 
     annotation: str
-    top: tuple[float, float, int]
-    tip: tuple[float, float, int]
+    top: tuple[float, float, int] | None
+    tip: tuple[float, float, int] | None
     box: tuple[float, float, float, float] | None = None  # x0, y0, x1, y1, corner coordinates
     polygons: list[np.ndarray] = field(default_factory=list)  # fruit outlines, corner coordinates
     holes: list[np.ndarray] = field(default_factory=list)  # calyx outlines to cut out
@@ -57,8 +60,16 @@ class BerryRecord:
     def masked(self) -> bool:
         return bool(self.polygons) or self.mask is not None
 
+    def points(self) -> dict:
+        """``{role: (u, v, visible)}`` of the key points the berry has (absent ones left out)."""
+        return {r: p for r, p in (("top", self.top), ("tip", self.tip)) if p is not None}
+
+    @property
+    def absent(self) -> list[str]:
+        return [r for r, p in (("top", self.top), ("tip", self.tip)) if p is None]
+
     def extent(self) -> tuple[float, float, float, float]:
-        """(x0, y0, x1, y1) corner coordinates of the outline (or box) and both key points."""
+        """(x0, y0, x1, y1) corner coordinates of the outline (or box) and the key points it has."""
         pts = [np.asarray(p, float).reshape(-1, 2) for p in self.polygons]
         if self.mask is not None:
             ys, xs = np.nonzero(self.mask)
@@ -67,7 +78,7 @@ class BerryRecord:
         if not pts and self.box is not None:
             pts.append(np.array([self.box[:2], self.box[2:]], float))
         # Key points are pixel centres: the pixel they fall in spans +-0.5 around them.
-        for u, v, _ in (self.top, self.tip):
+        for u, v, _ in self.points().values():
             pts.append(np.array([[u, v], [u + 1.0, v + 1.0]]))
         allp = np.concatenate(pts)
         lo, hi = allp.min(0), allp.max(0)
@@ -156,34 +167,60 @@ def in_image(u: float, v: float, size: tuple[int, int]) -> bool:
     return -0.5 <= u <= w - 0.5 and -0.5 <= v <= h - 0.5
 
 
+# ``--top index:2``: the point's 0-based index, written out. A bare ``--top 2`` is a *name* in LabelMe
+# and COCO, where real files label their points "1".."5" and reading "2" as an index silently
+# takes the wrong point of every berry (issue 21); YOLO-pose is positional, so there a bare number
+# that is not one of the YAML's ``kpt_names`` is still an index.
+INDEX_PREFIX = "index:"
+
+
 @dataclass(frozen=True)
 class KeypointMapping:
-    """Which annotated points are the top and the tip: a label name, or a 0-based point index."""
+    """Which annotated points are the top and the tip: a label name, or ``index:N`` (0-based)."""
 
     top: str
     tip: str
 
-    @staticmethod
-    def _index(spec: str) -> int | None:
-        return int(spec) if re.fullmatch(r"\d+", spec.strip()) else None
+    def specs(self) -> tuple[tuple[str, str], tuple[str, str]]:
+        return ("top", self.top), ("tip", self.tip)
 
-    def indices(self, names: list[str] | None, n_points: int, where) -> tuple[int, int]:
+    @staticmethod
+    def index_of(spec: str, role: str = "top") -> int | None:
+        """N of an explicit ``index:N``; None for a name. A malformed ``index:...`` is an InputError."""
+        s = str(spec).strip()
+        if not s.lower().startswith(INDEX_PREFIX):
+            return None
+        n = s[len(INDEX_PREFIX):].strip()
+        if not re.fullmatch(r"\d+", n):
+            raise InputError(None, f"--{role} {spec!r}: an index is written index:N with N a 0-based whole "
+                                   f"number, e.g. --{role} index:0", field=f"--{role}")
+        return int(n)
+
+    def indices(self, names: list[str] | None, n_points: int, where, positional: bool = False) -> tuple[int, int]:
         """(top index, tip index) among ``n_points`` points called ``names`` (None: unnamed).
 
-        Raises InputError ("unknown label mapping") naming the names or the count available.
+        A spec is a name of ``names`` first (a label "2" is the label, not the third point), else an
+        explicit ``index:N``; with ``positional`` (YOLO-pose, whose points have no names of their
+        own) a bare number that names no point is an index too. Raises InputError ("unknown label
+        mapping") naming the names or the count available and the option to pass.
         """
         out = []
-        for role, spec in (("top", self.top), ("tip", self.tip)):
-            i = self._index(spec)
+        for role, spec in self.specs():
+            i = self.index_of(spec, role)
             if i is None:
-                if not names or spec not in names:
+                if names and spec in names:
+                    i = list(names).index(spec)
+                elif positional and re.fullmatch(r"\d+", spec.strip()):
+                    i = int(spec)
+                else:
                     known = f"the key points are named {list(names)}" if names else "the key points have no names"
+                    hint = (f"pass --{role} with one of those names, e.g. --{role} {names[0]}, or --{role} index:N "
+                            f"(0-based)" if names else f"pass --{role} index:N (0-based, N < {n_points})")
                     raise InputError(where, f"unknown label mapping: --{role} {spec!r} is not a key point name "
-                                            f"({known}); pass --{role} NAME or a 0-based index", field=f"--{role}")
-                i = list(names).index(spec)
+                                            f"({known}); {hint}", field=f"--{role}")
             if not 0 <= i < n_points:
                 raise InputError(where, f"unknown label mapping: --{role} {spec} is outside the {n_points} key "
-                                        f"points (0-based: 0..{n_points - 1})", field=f"--{role}")
+                                        f"points (0-based: index:0..index:{n_points - 1})", field=f"--{role}")
             out.append(i)
         if out[0] == out[1]:
             raise InputError(where, f"--top and --tip both name key point {out[0]}", field="--tip")

@@ -3,9 +3,11 @@
 Each line is ``class cx cy w h x1 y1 [v1] x2 y2 [v2] ...``, everything normalised by the image's
 width and height; the YAML's ``kpt_shape: [K, D]`` says how many points a line has and whether
 each carries a visibility (D = 3: 0 not labelled -- written ``0 0 0`` --, 1 labelled but hidden,
-2 visible). Points are positional: ``--top``/``--tip`` are 0-based indices as Ultralytics counts
-(names work too when the YAML lists ``kpt_names``). ``names`` gives the class names
-(``--berry-label`` keeps only those classes).
+2 visible; D = 2: ``0 0`` is not labelled). A key point not labelled is imported as absent and the
+berry kept; a line with neither point labelled is a problem. Points are positional:
+``--top``/``--tip`` are 0-based indices as Ultralytics counts, written ``2`` or ``index:2`` (names
+work too when the YAML lists ``kpt_names``, and a name is taken before a bare number).
+``names`` gives the class names (``--berry-label`` keeps only those classes).
 
 Where the files are: pass the YAML (its ``path``, relative to the YAML's folder, and the image
 folders or image lists under ``train``/``val``/``test``; label files are found by Ultralytics'
@@ -123,8 +125,8 @@ def read_yolo(paths, mapping: KeypointMapping, images_dir=None, berry_labels=Non
     kpt_names = doc.get("kpt_names")
     if isinstance(kpt_names, dict):  # per class in newer Ultralytics YAMLs; one list for all here
         kpt_names = next(iter(kpt_names.values()), None)
-    i_top, i_tip = mapping.indices(list(kpt_names) if isinstance(kpt_names, list) else None, k,
-                                   f"{yaml_path}: kpt_shape {doc['kpt_shape']}")
+    i_top, i_tip = mapping.indices([str(n) for n in kpt_names] if isinstance(kpt_names, list) else None, k,
+                                   f"{yaml_path}: kpt_shape {doc['kpt_shape']}", positional=True)
     keep = None
     if berry_labels:
         keep = {c for c, n in names.items() if n in berry_labels}
@@ -177,20 +179,24 @@ def read_yolo(paths, mapping: KeypointMapping, images_dir=None, berry_labels=Non
                 continue
             cx, cy, bw, bh = vals[1:5]
             kp = vals[5:]
-            pts = {}
+            pts, bad = {}, False
             for role, i in (("top", i_top), ("tip", i_tip)):
                 x, y = kp[dim * i], kp[dim * i + 1]
                 v = kp[dim * i + 2] if dim == 3 else (0.0 if x == 0 and y == 0 else 2.0)
-                if v <= 0:
-                    photo.problems.append(Problem(str(label), what, f"berry without both key points: {role} "
-                                                                    f"(key point {i}) is not labelled"))
-                    break
+                if v <= 0:  # not labelled: absent, the berry is still data
+                    pts[role] = None
+                    continue
                 if not (0.0 <= x <= 1.0 and 0.0 <= y <= 1.0):
                     photo.problems.append(Problem(str(label), what, f"point outside the image: {role} at normalised "
                                                                     f"({x:.4f}, {y:.4f})"))
+                    bad = True
                     break
                 pts[role] = (x * w, y * h, 1 if v >= 2 else 0)
-            if len(pts) < 2:
+            if bad:
+                continue
+            if pts["top"] is None and pts["tip"] is None:
+                photo.problems.append(Problem(str(label), what, f"berry without key points: neither top (key point "
+                                                                f"{i_top}) nor tip (key point {i_tip}) is labelled"))
                 continue
             box = ((cx - bw / 2) * w, (cy - bh / 2) * h, (cx + bw / 2) * w, (cy + bh / 2) * h)
             photo.berries.append(BerryRecord(annotation=f"{what} (class {cls})", top=pts["top"], tip=pts["tip"], box=box))
