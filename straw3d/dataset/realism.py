@@ -45,16 +45,11 @@ LAB_BINS = 44  # 2.27 L* units, 5 a*/b* units a bin
 
 # ---- pixels -----------------------------------------------------------------------------------
 def srgb_to_lab(rgb) -> np.ndarray:
-    """CIE Lab (D65 white) of sRGB colours, uint8 or float in [0, 255]; shape (..., 3)."""
-    c = np.asarray(rgb, float) / 255.0
-    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-    m = np.array([[0.4124564, 0.3575761, 0.1804375],
-                  [0.2126729, 0.7151522, 0.0721750],
-                  [0.0193339, 0.1191920, 0.9503041]])
-    xyz = lin @ m.T / np.array([0.95047, 1.0, 1.08883])
-    eps = 216 / 24389
-    f = np.where(xyz > eps, np.cbrt(xyz), (24389 / 27 * xyz + 16) / 116)
-    return np.stack([116 * f[..., 1] - 16, 500 * (f[..., 0] - f[..., 1]), 200 * (f[..., 1] - f[..., 2])], axis=-1)
+    """CIE Lab (D65 white) of sRGB colours, uint8 or float in [0, 255]; shape (..., 3): scikit-image's
+    conversion, the one straw3d.berries.skin_stats measures the scans' skin with."""
+    from skimage.color import rgb2lab
+
+    return rgb2lab(np.asarray(rgb, float) / 255.0, channel_axis=-1)
 
 
 def grey(rgb) -> np.ndarray:
