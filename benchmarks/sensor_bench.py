@@ -5,8 +5,8 @@
 
 Renders the sample berry (the YCB scan, imported on the fly as `make straw3d` imports it) once with
 configs/straw3d.yaml's render section on the CPU, then measures the variance of the Laplacian
-(grey: ``cv2.cvtColor(RGB2GRAY)``, ``cv2.Laplacian(grey, CV_64F).var()``: the 4-neighbour kernel)
-of each composited 256 px crop as rendered and after :func:`straw3d.render.sensor.apply_sensor`
+(``straw3d.dataset.realism``'s: the 4-neighbour kernel on the interior of the grey crop, as the
+synthetic -> real benchmark measures it) of each composited 256 px crop as rendered and after :func:`straw3d.render.sensor.apply_sensor`
 with the default enabled ``render.sensor`` and a few variants (each with the views' own draws from
 the dataset seed, then ``--draws`` - 1 more draws from seeds + 1, 2 ...). Also the berry's inside
 (``straw3d.dataset.realism``'s ``sharpness_berry`` with ``region="proxy"``: an ellipse along the key
@@ -38,18 +38,22 @@ _OFF = {"defocus_sigma_px": [0.0, 0.0], "motion_length_px": [0.0, 0.0], "noise_s
         "shot_noise": [0.0, 0.0], "jpeg": False, "white_balance": [1.0, 1.0], "exposure_gain": [1.0, 1.0],
         "gamma": [1.0, 1.0]}
 VARIANTS = {
+    "the config's own sensor": None,
     "sensor defaults": {},
     "window only": _OFF,
     "no blur (window, noise, JPEG, colour)": {"defocus_sigma_px": [0.0, 0.0], "motion_length_px": [0.0, 0.0]},
     "window 89 only": {**_OFF, "window_px": [89, 89]},
     "stronger blur (defocus 0..0.6, motion 0..1.5)": {"defocus_sigma_px": [0.0, 0.6], "motion_length_px": [0.0, 1.5]},
+    "sharpen 0.5..1.5": {"sharpen": [0.5, 1.5]},
+    "sharpen 1..3": {"sharpen": [1.0, 3.0]},
+    "sharpen 2..4": {"sharpen": [2.0, 4.0]},
 }
 
 
 def lap_var(rgb) -> float:
-    import cv2
+    from straw3d.dataset.realism import grey, laplacian
 
-    return float(cv2.Laplacian(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY), cv2.CV_64F).var())
+    return float(laplacian(grey(rgb)).var())
 
 
 def quartiles(v) -> dict:
@@ -66,6 +70,11 @@ def main() -> int:
     ap.add_argument("--draws", type=int, default=3)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--real", type=Path, default=None, help="a dataset of imported photo crops to measure alike")
+    ap.add_argument("--config", type=Path, default=REPO / "configs" / "straw3d.yaml",
+                    help="config whose render section renders the crops (its sensor is off for the render; "
+                         "with a backdrop the crops are composited over it, as a build does)")
+    ap.add_argument("--berry", type=Path, default=None, help="a berry asset folder (default: the YCB sample, "
+                    "imported on the fly)")
     args = ap.parse_args()
     rf = RunFile("sensor", threads=args.threads, parameters={k: str(v) if isinstance(v, Path) else v
                                                              for k, v in vars(args).items()})
@@ -75,17 +84,24 @@ def main() -> int:
     from straw3d.render.config import RenderConfig, SensorConfig
     from straw3d.render.plan import plan_views, view_seed
     from straw3d.render.sensor import apply_sensor, draw_sensor
+    from straw3d.berries.asset import load_berry
+    from straw3d.render.backdrop import backdrop_image
     from straw3d.render.views import composite, render_views, surface_hints
 
-    cfg = RenderConfig.from_yaml(REPO / "configs" / "straw3d.yaml")
+    cfg = RenderConfig.from_yaml(args.config)
     cfg.device, cfg.threads = "cpu", args.threads
+    cfg.sensor = dataclasses.replace(cfg.sensor, enabled=False)  # applied here, per variant
+    cfg.scene = dataclasses.replace(cfg.scene, enabled=False)  # the berry alone (its own sharpness)
     with tempfile.TemporaryDirectory() as tmp:
-        asset = import_mesh(YCB, "ycb_012", Path(tmp), ripeness="ripe")
+        asset = load_berry(args.berry) if args.berry else import_mesh(YCB, "ycb_012", Path(tmp), ripeness="ripe")
         rmesh = load_render_mesh(asset.mesh_path)
         views = plan_views(asset, cfg, args.seed, vertices=rmesh.vertices)[: args.views]
-        rgba, report = render_views(rmesh, views, cfg, device="cpu", holdout_faces=asset.calyx_face_indices(),
+        holdout = asset.calyx_face_indices() if cfg.mask_calyx else None
+        rgba, report = render_views(rmesh, views, cfg, device="cpu", holdout_faces=holdout,
                                     surface=surface_hints(asset))
-    crops = [composite(a, cfg.background) for a in rgba]
+    crops = [composite(a, cfg.background if v.backdrop is None else backdrop_image(v.backdrop, a.shape[0],
+                                                                                   cfg.backdrop.folder))
+             for a, v in zip(rgba, views)]
     kp3 = np.stack([asset.top, asset.tip])
 
     def inside(rgb, mask, view) -> float:
@@ -99,7 +115,8 @@ def main() -> int:
                "variants": {}}
     times = []
     for name, over in VARIANTS.items():
-        sc = SensorConfig(enabled=True, **over)
+        sc = SensorConfig(enabled=True, **over) if over is not None else dataclasses.replace(
+            RenderConfig.from_yaml(args.config).sensor, enabled=True)
         whole, berry, first = [], [], []
         for d in range(args.draws):
             for (rgb, mask), v in zip(crops, views):

@@ -101,13 +101,37 @@ def _check_image(sample: Sample, out: list[str], scene: bool = False) -> tuple[i
     fruit = sample.mask == 255
     if not fruit.any() and not scene:
         out.append("mask is empty")
-    if bg_ok and sample.mask.shape == (h, w) and not scene and "sensor" not in m:
+    if bg_ok and sample.mask.shape == (h, w) and not scene and "sensor" not in m and "backdrop" not in m:
         # The renderer (and the importer) set every pixel outside the mask to the background colour
-        # exactly; a render's camera post-process (render.sensor) blurs and noises the whole picture.
+        # exactly; a render's camera post-process (render.sensor) blurs and noises the whole picture,
+        # and a backdrop (render.backdrop) is a picture the render stage draws (its own tests compare
+        # it outside the mask; this layer does not import the render stage).
         bad = int(np.any(sample.rgb[sample.mask == 0] != np.asarray(bg, np.uint8), axis=-1).sum())
         if bad:
             out.append(f"{bad} rgb pixels outside the mask are not the background colour {bg}")
     return h, w
+
+
+BACKDROP_FIELDS = {"procedural": ("kind", "seed", "blur_px", "leaves", "stems", "berries"),
+                   "photo": ("kind", "file", "scale", "position", "mirror", "blur_px")}
+
+
+def check_backdrop(bd) -> list[str]:
+    """A render's ``backdrop`` record (render.backdrop, straw3d.render.backdrop.draw_backdrop): well-formed."""
+    kind = bd.get("kind") if isinstance(bd, dict) else None
+    if kind not in BACKDROP_FIELDS or sorted(bd) != sorted(BACKDROP_FIELDS[kind]):
+        return [f"backdrop {bd!r} is not an object with exactly the fields of one kind: "
+                + "; ".join(f"{k}: {', '.join(v)}" for k, v in BACKDROP_FIELDS.items())]
+    num = lambda x: isinstance(x, numbers.Real) and not isinstance(x, bool) and np.isfinite(x)  # noqa: E731
+    if kind == "procedural":
+        ok = (all(_is_int(bd[k]) and bd[k] >= 0 for k in ("seed", "leaves", "stems", "berries"))
+              and num(bd["blur_px"]) and bd["blur_px"] >= 0)
+    else:
+        ok = (isinstance(bd["file"], str) and num(bd["scale"]) and 0 < bd["scale"] <= 1
+              and isinstance(bd["position"], list) and len(bd["position"]) == 2
+              and all(num(x) and 0 <= x <= 1 for x in bd["position"]) and isinstance(bd["mirror"], bool)
+              and num(bd["blur_px"]) and bd["blur_px"] >= 0)
+    return [] if ok else [f"backdrop {bd!r} has a value out of its kind"]
 
 
 def _is_absent(kp) -> bool:
@@ -267,6 +291,8 @@ def check_sample(sample: Sample, keypoints_3d: dict | None = None) -> list[str]:
             out.append(f"phi from the key points differs from angles_deg.phi by {err:.2f} deg")
 
     out += check_post_records(m)
+    if "backdrop" in m:
+        out += check_backdrop(m["backdrop"])
     if scene:
         out += check_occlusion_labels(sample, camera)
     elif "picking_point" in (m["keypoints"] if isinstance(m["keypoints"], dict) else {}):
@@ -287,13 +313,14 @@ def check_post_records(m: dict) -> list[str]:
     out = []
     if "sensor" in m:
         sn = m["sensor"]
-        if not isinstance(sn, dict) or sorted(sn) != sorted(SENSOR_FIELDS):
-            out.append(f"sensor {sn!r} is not an object with exactly {', '.join(SENSOR_FIELDS)}")
+        # ``sharpen`` came later: a record without it is one written before (no sharpening).
+        if not isinstance(sn, dict) or sorted(set(sn) - {"sharpen"}) != sorted(SENSOR_FIELDS):
+            out.append(f"sensor {sn!r} is not an object with exactly {', '.join(SENSOR_FIELDS)} (and sharpen)")
         else:
             wb = sn["white_balance"]
             q = sn["jpeg_quality"]
             scalars = [sn[k] for k in SENSOR_FIELDS if k not in ("window_px", "jpeg_quality", "white_balance",
-                                                                 "noise_seed")]
+                                                                 "noise_seed")] + [sn.get("sharpen", 0.0)]
             if not (_is_int(sn["window_px"]) and sn["window_px"] >= 2 and _is_int(sn["noise_seed"])
                     and (q is None or (_is_int(q) and 1 <= q <= 100))
                     and isinstance(wb, list) and len(wb) == 3

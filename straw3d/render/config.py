@@ -19,6 +19,7 @@ DENOISE_PREFILTERS = ("NONE", "FAST", "ACCURATE")
 DENOISE_QUALITIES = ("FAST", "BALANCED", "HIGH")
 MATERIALS = ("principled", "diffuse")
 VIEW_MODES = ("grid", "field")
+BACKDROP_MODES = ("none", "procedural", "photos")
 
 
 @dataclass
@@ -167,6 +168,7 @@ class SensorConfig:
     white_balance: list[float] = interval(0.1, 10.0, [0.92, 1.08])  # per-channel gain, each channel drawn
     exposure_gain: list[float] = interval(0.05, 20.0, [0.8, 1.25])
     gamma: list[float] = interval(0.1, 10.0, [0.85, 1.15])  # out = in ** gamma (0..1)
+    sharpen: list[float] = interval(0.0, 10.0, [0.0, 0.0])  # in-camera unsharp mask amount (0: none)
 
 
 @dataclass
@@ -180,6 +182,33 @@ class CropJitterConfig:
     enabled: bool = flag(False)
     scale: list[float] = interval(0.25, 4.0, [0.9, 1.15])  # jittered side / true side
     shift: float = rng(0.0, 1.0, 0.06)  # centre offset on each axis, uniform in +-shift x the true side
+
+
+@dataclass
+class BackdropConfig:
+    """What lies behind the berry (``render.backdrop``, issue 22): instead of the flat
+    ``background`` colour, each view is composited over a picture drawn per view from the view
+    seed's own stream (``derive_seed(view_seed, "backdrop")``, :mod:`straw3d.render.backdrop`):
+
+    * ``procedural``: an out-of-focus greenhouse drawn in numpy -- a low-frequency base of greens,
+      greys and browns, ``leaves`` leaf shapes, ``stems`` stems and ``berries`` red neighbouring
+      berries placed at the crop's edge (touching the berry, as in real crops), blurred by
+      ``blur_px`` (depth of field);
+    * ``photos``: a random square window (``photo_scale`` of the photo's shorter side, mirrored or
+      not) of a photo from ``folder`` (jpg/png, the user's own greenhouse background shots; never
+      the photos a model is tested on), blurred by ``blur_px``.
+
+    Composited after the render and before ``render.sensor``; the mask and key points are not
+    touched. The sample records the draw in ``backdrop``. ``none`` (the default) keeps the flat
+    colour and existing datasets' bytes."""
+
+    mode: str = choice(BACKDROP_MODES, "none")
+    folder: str | None = text(None, optional=True, what="a folder path")
+    blur_px: list[float] = interval(0.0, 50.0, [1.5, 6.0])  # Gaussian sigma at the crop's size
+    leaves: list[int] = interval(0, 64, [3, 10], integer=True)
+    stems: list[int] = interval(0, 16, [0, 3], integer=True)
+    berries: list[int] = interval(0, 16, [0, 2], integer=True)
+    photo_scale: list[float] = interval(0.02, 1.0, [0.3, 1.0])
 
 
 @dataclass
@@ -233,6 +262,7 @@ class RenderConfig:
     # Detector-like crop boxes and the camera after the render (issue 22): both off by default.
     crop_jitter: CropJitterConfig = section(CropJitterConfig)
     sensor: SensorConfig = section(SensorConfig)
+    backdrop: BackdropConfig = section(BackdropConfig)  # what is behind the berry (default: the flat colour)
     device: str = choice(BLENDER_DEVICES, "auto")
     threads: int = rng(0, 1024, 0, integer=True)  # 0: Blender picks (all cores)
     worker_timeout_s: float = rng(1.0, 1e6, 1800.0)
@@ -259,8 +289,8 @@ class RenderConfig:
         # Likewise the default views (the theta grid): existing datasets keep their config dict.
         if d["views"] == dataclasses.asdict(ViewsConfig()):
             del d["views"]
-        # And the default crop jitter and sensor (both off).
-        for name, cls in (("crop_jitter", CropJitterConfig), ("sensor", SensorConfig)):
+        # And the default crop jitter, sensor and backdrop (all off).
+        for name, cls in (("crop_jitter", CropJitterConfig), ("sensor", SensorConfig), ("backdrop", BackdropConfig)):
             if d[name] == dataclasses.asdict(cls()):
                 del d[name]
         return d

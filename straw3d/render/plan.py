@@ -25,6 +25,7 @@ from straw3d.geometry import camera as cam
 from straw3d.geometry.camera import PinholeCamera
 from straw3d.geometry.rotations import (angles_from_rotation, direction_from_rotation, fold_theta_deg,
                                        rotation_from_angles, rotation_from_field_view, wrap_deg)
+from straw3d.render.backdrop import draw_backdrop, photo_files
 from straw3d.render.config import RenderConfig
 from straw3d.render.lighting import draw_lighting
 from straw3d.render.sensor import draw_sensor
@@ -52,6 +53,9 @@ class ViewSpec:
     # the composited crop); None when off (the sample has no such field).
     crop_jitter: dict | None = None
     sensor: dict | None = None
+    # The sample's ``backdrop`` (render.backdrop: the picture behind the berry,
+    # :mod:`straw3d.render.backdrop`); None: the flat ``background`` colour.
+    backdrop: dict | None = None
 
     @property
     def angles_deg(self) -> dict:
@@ -150,7 +154,8 @@ def plan_views(asset: BerryAsset, config: RenderConfig, seed: int, vertices=None
     (``crop_margin`` free on each side), taken from the rig's full image and rendered directly at
     ``image_size``: the rig's camera cropped (:meth:`PinholeCamera.crop`); with
     ``render.crop_jitter`` that box is scaled and moved first (:func:`jitter_crop`). With
-    ``render.sensor`` each view carries its sensor draws (:func:`straw3d.render.sensor.draw_sensor`).
+    ``render.sensor`` each view carries its sensor draws (:func:`straw3d.render.sensor.draw_sensor`),
+    with ``render.backdrop`` its backdrop draws (:func:`straw3d.render.backdrop.draw_backdrop`).
     ``vertices`` (berry frame) default to the asset's mesh.
     """
     if vertices is None:
@@ -161,6 +166,7 @@ def plan_views(asset: BerryAsset, config: RenderConfig, seed: int, vertices=None
     rig = config.camera
     K_full = rig.K()
     target = (np.asarray(asset.top, dtype=float) + np.asarray(asset.tip, dtype=float)) / 2.0
+    photos = photo_files(config.backdrop.folder) if config.backdrop.mode == "photos" else None
     views = []
     for index, vseed, phi, theta, yaw, R, rng, drawn in _orientations(asset, config, seed):
         t = cam.look_at_translation(R, target, rig.distance_m)
@@ -180,5 +186,6 @@ def plan_views(asset: BerryAsset, config: RenderConfig, seed: int, vertices=None
             background=view_background(config, vseed),
             view=view_record(theta, drawn) if config.records_view else None,
             crop_jitter=jitter, sensor=draw_sensor(config.sensor, vseed) if config.sensor.enabled else None,
+            backdrop=draw_backdrop(config.backdrop, vseed, photos),
         ))
     return views

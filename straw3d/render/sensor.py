@@ -15,8 +15,10 @@ detector crops"). Per view, in this order:
 4. **sensor noise**: Gaussian with standard deviation ``sqrt(noise_std^2 + shot_noise^2 * x)``
    (8-bit levels; ``x`` the 0..1 value: read noise plus Poisson-like shot noise, ``shot_noise`` the
    standard deviation at white), drawn from ``noise_seed``; rounded to 8 bits;
-5. **JPEG** at ``jpeg_quality`` (OpenCV's libjpeg, 4:2:0), as a camera writes the photo;
-6. the window grown back to the crop's size exactly as the importer grows a photo window
+5. **sharpening**: ``x + sharpen * (x - G1(x))`` (an unsharp mask of radius 1 photo px, as
+   cameras sharpen before writing; 0 = none, the default);
+6. **JPEG** at ``jpeg_quality`` (OpenCV's libjpeg, 4:2:0), as a camera writes the photo;
+7. the window grown back to the crop's size exactly as the importer grows a photo window
    (:func:`straw3d.dataset.importers.crop.resize_square`: bilinear, the same pixel-centre mapping
    both ways), so the crop's frame, K and the key points are unchanged.
 
@@ -54,8 +56,8 @@ def _integer(rng: np.random.Generator, lo_hi) -> int:
 def draw_sensor(config: SensorConfig, view_seed: int) -> dict:
     """One view's sensor parameters (the sample's ``sensor`` record), from ``derive_seed(view_seed,
     "sensor")``: window, defocus, motion length and angle, read and shot noise, JPEG quality (None
-    when ``jpeg`` is off), white balance gains (r, g, b), exposure gain, gamma, and the noise field's
-    seed."""
+    when ``jpeg`` is off), white balance gains (r, g, b), exposure gain, gamma, sharpening, and the
+    noise field's seed."""
     rng = seeds.rng(view_seed, STREAM)
     window = _integer(rng, config.window_px)
     defocus = _uniform(rng, config.defocus_sigma_px)
@@ -67,10 +69,12 @@ def draw_sensor(config: SensorConfig, view_seed: int) -> dict:
     wb = [_uniform(rng, config.white_balance) for _ in range(3)]
     exposure = _uniform(rng, config.exposure_gain)
     gamma = _uniform(rng, config.gamma)
+    sharpen = _uniform(rng, config.sharpen)  # drawn last: the draws above are those of before it existed
     return {"window_px": window, "defocus_sigma_px": defocus, "motion_length_px": length,
             "motion_angle_deg": angle, "noise_std": read, "shot_noise": shot,
             "jpeg_quality": quality if config.jpeg else None, "white_balance": wb,
-            "exposure_gain": exposure, "gamma": gamma, "noise_seed": seeds.derive_seed(view_seed, STREAM, "noise")}
+            "exposure_gain": exposure, "gamma": gamma, "sharpen": sharpen,
+            "noise_seed": seeds.derive_seed(view_seed, STREAM, "noise")}
 
 
 def motion_kernel(length_px: float, angle_deg: float) -> np.ndarray:
@@ -124,6 +128,10 @@ def apply_sensor(rgb: np.ndarray, params: dict) -> np.ndarray:
     if read > 0 or shot > 0:
         std = np.sqrt(np.float32(read * read) + np.float32(shot * shot) * x)
         x = x + np.random.default_rng(int(params["noise_seed"])).standard_normal(x.shape, dtype=np.float32) * std
+    amount = float(params.get("sharpen", 0.0))
+    if amount > 0:  # the camera's own sharpening (unsharp mask, radius 1 photo px), before it writes the JPEG
+        x = x + np.float32(amount) * (x - cv2.GaussianBlur(x, (0, 0), sigmaX=1.0, sigmaY=1.0,
+                                                             borderType=cv2.BORDER_REFLECT_101))
     out = np.clip(np.round(x * 255.0), 0, 255).astype(np.uint8)
     if params.get("jpeg_quality") is not None:
         out = jpeg(out, int(params["jpeg_quality"]))

@@ -25,6 +25,7 @@ from straw3d.blender_jobs import RenderJob, RenderView
 from straw3d.dataset.sample import FORMAT_VERSION, Sample, sample_key
 from straw3d.errors import BerryError
 from straw3d.processes import BLENDER_DEVICES, BlenderWorkerError, run_blender_script
+from straw3d.render.backdrop import backdrop_image
 from straw3d.render.config import RenderConfig
 from straw3d.render.plan import ViewSpec, plan_views
 from straw3d.render.sensor import apply_sensor
@@ -89,7 +90,8 @@ def render_berry(berry_dir, config: RenderConfig, seed: int, device: str | None 
 
 
 def surface_hints(asset: BerryAsset) -> dict | None:
-    """The asset's optional normal map (absolute path) and subsurface settings, for the worker."""
+    """The asset's optional normal map (absolute path), subsurface settings and own roughness and
+    specular level, for the worker (principled material only)."""
     m = asset.material
     if not m:
         return None
@@ -101,7 +103,21 @@ def surface_hints(asset: BerryAsset) -> dict | None:
         out["subsurface"] = {"weight": float(m["subsurface_weight"]),
                              "radius": [float(x) for x in m.get("subsurface_radius", [1.0, 0.35, 0.25])],
                              "scale_m": float(m.get("subsurface_scale_m", 0.002))}
+    for key in ("roughness", "specular"):
+        if m.get(key) is not None:
+            out[key] = float(m[key])
     return out or None
+
+
+def skin_material(config: RenderConfig, surface: dict | None) -> dict:
+    """The worker's material settings of the berry's skin: ``render.material`` and
+    ``render.roughness``, overridden for a principled skin by the berry's own roughness and specular
+    level (:func:`surface_hints`: berry.yaml ``material``, synth-berries ``--roughness/--specular``);
+    without a specular level the worker uses Blender's default, 0.5."""
+    material = {"kind": config.material, "roughness": float(config.roughness)}
+    if surface and config.material == "principled":
+        material.update({k: float(surface[k]) for k in ("roughness", "specular") if k in surface})
+    return material
 
 
 def _reduced_normal_map(path, max_px: int) -> np.ndarray:
@@ -143,7 +159,7 @@ def render_views(rmesh: RenderMesh, views: list[ViewSpec], config: RenderConfig,
         np.savez(tmp / "mesh.npz", vertices=rmesh.vertices, faces=rmesh.faces, uv=rmesh.uv)
         texture = tmp / "texture.png"
         cv2.imwrite(str(texture), cv2.cvtColor(rmesh.texture_reduced(config.texture_max_px), cv2.COLOR_RGB2BGR))
-        material = {"kind": config.material, "roughness": config.roughness}
+        material = skin_material(config, surface)
         if surface and config.material == "principled":
             if surface.get("normal_map"):
                 cv2.imwrite(str(tmp / "normal.png"), _reduced_normal_map(surface["normal_map"], config.texture_max_px))
@@ -239,15 +255,17 @@ def read_rgba(path) -> np.ndarray:
 
 
 def composite(rgba: np.ndarray, background) -> tuple[np.ndarray, np.ndarray]:
-    """(rgb uint8 over the background colour, mask uint8 with 255 = fruit: alpha >= 0.5)."""
+    """(rgb uint8 over the background, mask uint8 with 255 = fruit: alpha >= 0.5). ``background``:
+    an [r, g, b] colour, or a uint8 (H, W, 3) picture (``render.backdrop``)."""
     a = rgba[..., 3:4]
-    bg = np.asarray(background, dtype=np.float32) / 255.0
+    bg8 = np.asarray(background, dtype=np.uint8)
+    bg = bg8.astype(np.float32) / 255.0
     rgb = rgba[..., :3] * a + bg * (1.0 - a)
     rgb8 = np.clip(np.round(rgb * 255.0), 0, 255).astype(np.uint8)
     mask = alpha_mask(rgba)
-    # Masked means masked: every pixel outside the mask is exactly the background colour, so no
+    # Masked means masked: every pixel outside the mask is exactly the background, so no
     # anti-aliased fringe (or a sepal edge bleeding past a held-out calyx) leaks into training.
-    rgb8[mask == 0] = np.asarray(background, dtype=np.uint8)
+    rgb8[mask == 0] = bg8 if bg8.ndim == 1 else bg8[mask == 0]
     return rgb8, mask
 
 
@@ -266,7 +284,8 @@ def annotate(asset: BerryAsset, rmesh: RenderMesh, view: ViewSpec, rgba: np.ndar
         raise BerryError(asset.id, f"view {view.view_index}: rendered {rgba.shape[1]}x{rgba.shape[0]}, "
                                    f"expected {size}x{size}")
     background = view.background if view.background is not None else [int(x) for x in config.background]
-    rgb, mask = composite(rgba, background)
+    behind = background if view.backdrop is None else backdrop_image(view.backdrop, size, config.backdrop.folder)
+    rgb, mask = composite(rgba, behind)
     if view.sensor is not None:  # render.sensor: the camera's blur, noise, JPEG ... on the picture only
         rgb = apply_sensor(rgb, view.sensor)
     amodal = None
@@ -303,6 +322,8 @@ def annotate(asset: BerryAsset, rmesh: RenderMesh, view: ViewSpec, rgba: np.ndar
         meta["crop_jitter"] = dict(view.crop_jitter)
     if view.sensor is not None:  # render.sensor
         meta["sensor"] = dict(view.sensor)
+    if view.backdrop is not None:  # render.backdrop
+        meta["backdrop"] = dict(view.backdrop)
     depth = None
     if config.write_depth:
         from straw3d.render.raster import depth_map
