@@ -428,8 +428,10 @@ def _feature_masks(run: _Run, photos: PhotoSet, mask_dir: Path, poses: dict) -> 
 def _intrinsics_report(photos: PhotoSet, sfm: SfmResult, refined: bool) -> dict:
     focal = float(sfm.cameras[0].K[0, 0])
     if refined and sfm.intrinsics:
-        how = (f"refined by bundle adjustment after mapping (focal length only"
-               f"{', then k' if sfm.intrinsics.get('k_kept') else '; k held at 0: freeing it did not pay'}) "
+        chosen = {"focal": "focal length only; k held at 0: the held-out points did not support it",
+                  "focal_then_k": "focal length, then k alone", "focal_k": "focal length and k jointly"}
+        how = (f"refined by bundle adjustment after mapping ({chosen.get(sfm.intrinsics.get('chosen'), 'focal length')}"
+               f", chosen on {sfm.intrinsics.get('held_out_points', 0)} held-out points) "
                f"from {photos.focal_source} {photos.focal_px:.0f} px")
     else:
         how = f"{photos.focal_source}, held fixed"

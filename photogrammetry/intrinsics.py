@@ -1,16 +1,27 @@
-"""The focal length from the photos themselves, when EXIF does not give it (pycolmap).
+"""The focal length (and the radial term ``k`` where the photos support it) from the photos
+themselves, when EXIF does not give them (pycolmap).
 
 Mapping runs with the intrinsics held fixed (``photogrammetry.sfm``: freeing them per image
 through a ~22 deg field of view registered 2 of 28 photos), so a wrong starting focal length
 stays wrong unless something moves it afterwards. :func:`refine_focal` does that once, after
-mapping, on the whole model:
+mapping, on the whole model, with the principal point fixed at the image centre and a Cauchy loss
+(1 px scale). Which parameters it frees is chosen by what the photos support (issue 23), not by a
+rule: one 3D point in :data:`HOLDOUT_EVERY` is held out, three candidates -- the focal length
+alone (``k`` held at its value), then ``k`` alone, and the focal length and ``k`` jointly -- are
+bundle-adjusted on the rest, each held-out point is triangulated with each candidate's cameras and
+scored by its reprojection error, and a candidate with more parameters replaces the simpler one
+only when it beats it on those points by a paired Wilcoxon signed-rank test at :data:`TEST_ALPHA`
+and lowers their mean squared error by :data:`MIN_HELD_OUT_GAIN` (a gain that matters, not only
+one that is there).
 
-1. one bundle adjustment with the focal length free, the principal point fixed at the image
-   centre and the radial term ``k`` held at its value, under a Cauchy loss (1 px scale);
-2. then ``k`` alone (focal length fixed), kept only when it lowers the mean reprojection error
-   by :data:`K_MIN_GAIN` -- otherwise it is put back to 0.
+On the close-up rig's views in a room (``tests/test_photogrammetry_lens.py``, seeds 0-4, features
+out to the frame's corners): through k1 = -0.1 the joint candidate wins every time, k -0.0998 ..
+-0.1046, focal length -0.05..+0.28 %; the rule before it (the focal length first with k = 0, then
+k alone when it lowered the mean reprojection error by 5 %) ended at the focal length -2.9..-3.1 %
+with k -0.034..-0.052: the focal length, freed first, absorbs part of the distortion. Through a
+pinhole the focal length alone wins 4 of 5 (k alone the fifth, k = +0.0019).
 
-Why this shape (``benchmarks/intrinsics_bench.py``, run file
+How the candidates behaved before the held-out choice (``benchmarks/intrinsics_bench.py``, run file
 ``benchmarks/results/runs/intrinsics-20261215T092023Z.json``: the virtual rig's 30 views at 640x480
 of the YCB berry, true f 1665 px, and the Middlebury temple, 16 real views, calibrated f 1523 px;
 starts at 46-120 % of the truth):
@@ -25,7 +36,7 @@ starts at 46-120 % of the truth):
   loss an earlier run drifted f 23 % and k to -2.8. A berry fills the middle of the frame, where
   ``r^2`` is small, so k trades off against f instead of being measured;
 * k alone after the focal length: -0.024..+0.009 (rig), -0.15..-0.10 (temple), lowering the mean
-  reprojection error by under 1 %: kept at 0 by the 5 % rule.
+  reprojection error by under 1 % (then kept at 0 by the 5 % rule of that time).
 
 A search over fixed focal lengths scored by reprojection error was not pursued: in an exploratory
 run on the rig (no run file) the mean error changed by only 3 % between 0.8 f and 1.3 f.
@@ -40,7 +51,6 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 CAUCHY_SCALE_PX = 1.0
-K_MIN_GAIN = 0.05  # keep k only when it lowers the mean reprojection error by 5 %
 
 
 def _bundle_adjust(rec, focal: bool, extra: bool, num_threads: int) -> None:
@@ -63,36 +73,162 @@ def _only_camera(rec):
     return next(iter(rec.cameras.values()))
 
 
-def refine_focal(rec, num_threads: int = -1, refine_k: bool = True):
-    """Refine the shared camera's focal length (then maybe ``k``) of a mapped model.
+def _held_out(rec, every: int) -> dict[int, list[tuple[int, np.ndarray]]]:
+    """Every ``every``-th 3D point (by id) with its observations ``(image_id, xy)``: held out of the
+    bundle adjustments that choose the intrinsics, to score them."""
+    out = {}
+    for pid in sorted(rec.points3D.keys())[::every]:
+        obs = [(int(el.image_id), np.asarray(rec.image(el.image_id).points2D[el.point2D_idx].xy, float))
+               for el in rec.points3D[pid].track.elements]
+        if len(obs) >= 3:  # two views fit any camera exactly along the baseline: no test
+            out[int(pid)] = obs
+    return out
 
-    Returns ``(reconstruction, report)``: the refined model (a new object when ``k`` was tried and
-    rejected) and what happened: ``start_focal_px``, ``focal_px``, ``distortion_k``,
-    ``k_candidate`` (the value k alone reached, None when not tried), ``k_kept``, and the mean
-    reprojection errors ``error_start_px``, ``error_focal_px``, ``error_k_px``.
-    """
+
+def held_out_errors(rec, held: dict) -> np.ndarray:
+    """Per held-out point, the RMS reprojection error (px) of its observations once it is
+    triangulated (linear, from its undistorted observations) with ``rec``'s cameras and projected
+    back through them: how well the cameras predict points their bundle adjustment never saw (inf
+    for a point that lands behind a camera). In ``held``'s order."""
+    poses = {}
+    out = []
+    for obs in held.values():
+        rows, views = [], []
+        for image_id, xy in obs:
+            if image_id not in poses:
+                im = rec.image(image_id)
+                pose = im.cam_from_world()
+                poses[image_id] = (rec.camera(im.camera_id), np.array(pose.rotation.matrix()),
+                                   np.array(pose.translation))
+            cam, R, t = poses[image_id]
+            n = np.asarray(cam.cam_from_img(xy[None]), float)[0]
+            P = np.c_[R, t]
+            rows += [n[0] * P[2] - P[0], n[1] * P[2] - P[1]]
+            views.append((cam, R, t, xy))
+        Xh = np.linalg.svd(np.asarray(rows))[2][-1]
+        if abs(Xh[3]) < 1e-12:
+            out.append(np.inf)
+            continue
+        X = Xh[:3] / Xh[3]
+        sq = []
+        for cam, R, t, xy in views:
+            Xc = R @ X + t
+            sq.append(np.inf if Xc[2] <= 0 else float(np.sum((np.asarray(cam.img_from_cam(Xc[None]))[0] - xy) ** 2)))
+        out.append(float(np.sqrt(np.mean(sq))))
+    return np.asarray(out, float)
+
+
+def better(errors: np.ndarray, than: np.ndarray, alpha: float) -> tuple[bool, float]:
+    """Whether per-point ``errors`` beat ``than`` on the same held-out points: a one-sided Wilcoxon
+    signed-rank test of the paired differences at level ``alpha`` (a paired test: a consistent gain
+    counts, a lucky median does not; ranks, so a few points with large errors cannot decide it).
+    (verdict, p-value)."""
+    from scipy.stats import wilcoxon
+
+    a, b = np.asarray(errors, float), np.asarray(than, float)
+    ok = np.isfinite(a) & np.isfinite(b) & (a != b)
+    if ok.sum() < 10:  # too few to say anything
+        return False, 1.0
+    p = float(wilcoxon(a[ok], b[ok], alternative="less").pvalue)
+    return p < alpha, p
+
+
+# The parameter sets tried, simplest first; each is a sequence of bundle adjustments (focal, extra).
+CANDIDATES = {"focal": ((True, False),),
+              "focal_then_k": ((True, False), (False, True)),
+              "focal_k": ((True, False), (True, True))}
+HOLDOUT_EVERY = 3  # one 3D point in 3 held out of the adjustments that choose the intrinsics
+TEST_ALPHA = 0.05  # a candidate with more parameters must beat the kept one at this level
+# ... and lower the held-out points' mean squared error by this fraction: what k buys through a lens
+# that distorts is large (rig, k1 = -0.1: 29-50 %), what it buys on photos without distortion is
+# not (rig pinhole: under 0.5 %; the Middlebury temple, calibrated pinhole: 0.6 % with k alone at
+# k -0.14 and 0.9 % jointly at f +1.9 %, k -0.29, both significant at p 0.03, and its cameras
+# worse with k: rotations max 1.04 -> 1.17 deg, centres 0.24 -> 0.36 % of the ring radius).
+MIN_HELD_OUT_GAIN = 0.02
+
+
+def _fit(rec, steps, num_threads: int):
+    out = pycolmap_copy(rec)
+    for focal, extra in steps:
+        _bundle_adjust(out, focal=focal, extra=extra, num_threads=num_threads)
+    return out
+
+
+def pycolmap_copy(rec):
     import pycolmap
 
+    return pycolmap.Reconstruction(rec)
+
+
+def refine_focal(rec, num_threads: int = -1, refine_k: bool = True):
+    """Refine the shared camera's focal length, and its radial term ``k`` where the photos support
+    it, on a mapped model.
+
+    The parameter set is chosen by what the photos support, not by a rule: one 3D point in
+    :data:`HOLDOUT_EVERY` (with three or more observations) is held out; each candidate of
+    :data:`CANDIDATES` (focal length alone; then ``k`` alone; then focal length and ``k`` jointly)
+    is bundle-adjusted on the rest and scored per held-out point by :func:`held_out_errors`; going
+    through them in that order, a candidate replaces the one kept so far only when it beats it by
+    :func:`better` (a paired Wilcoxon signed-rank test at :data:`TEST_ALPHA`) and lowers the held-out
+    mean squared error by :data:`MIN_HELD_OUT_GAIN`; the one kept is then adjusted on the whole model. Without ``k`` in the camera model (or ``refine_k`` false) only the focal length is refined.
+
+    Returns ``(reconstruction, report)``: the refined model (a new object) and what happened:
+    ``start_focal_px``, ``focal_px``, ``distortion_k``, ``chosen``, ``candidates`` (per candidate:
+    the median ``held_out_px``, ``held_out_mean_sq_px2``, ``focal_px``, ``k``, and but for the first
+    the test's ``p_value`` and the mean squared error's ``gain`` against the candidate it was compared
+    with, ``beats``, and whether it ``won``),
+    ``held_out_points``, ``k_candidate`` (k of the chosen candidate, or of the last one tried when
+    none refining k was chosen; None when none was tried), ``k_kept``, and the mean reprojection
+    errors ``error_start_px``, ``error_focal_px`` (focal length alone, whole model) and
+    ``error_k_px`` (the chosen model's, when it refines ``k``).
+    """
     cam = _only_camera(rec)
     f_idx = list(cam.focal_length_idxs())
     k_idx = list(cam.extra_params_idxs())
     start = float(np.mean([cam.params[i] for i in f_idx]))
     report = {"start_focal_px": start, "error_start_px": float(rec.compute_mean_reprojection_error())}
-    _bundle_adjust(rec, focal=True, extra=False, num_threads=num_threads)
-    report["error_focal_px"] = float(rec.compute_mean_reprojection_error())
-    report.update(k_candidate=None, k_kept=False, error_k_px=None)
-    if refine_k and k_idx:
-        trial = pycolmap.Reconstruction(rec)
-        _bundle_adjust(trial, focal=False, extra=True, num_threads=num_threads)
-        report["k_candidate"] = float(_only_camera(trial).params[k_idx[0]])
-        report["error_k_px"] = float(trial.compute_mean_reprojection_error())
-        if report["error_k_px"] < (1.0 - K_MIN_GAIN) * report["error_focal_px"]:
-            rec, report["k_kept"] = trial, True
-    cam = _only_camera(rec)
+    names = list(CANDIDATES) if (refine_k and k_idx) else ["focal"]
+    held = _held_out(rec, HOLDOUT_EVERY) if len(names) > 1 else {}
+    chosen = "focal"
+    report["candidates"] = {}
+    if len(names) > 1 and held:
+        base = pycolmap_copy(rec)
+        for pid in held:
+            base.delete_point3D(pid)
+        kept = None
+        for name in names:
+            trial = _fit(base, CANDIDATES[name], num_threads)
+            c = _only_camera(trial)
+            errs = held_out_errors(trial, held)
+            msq = float(np.mean(np.square(errs[np.isfinite(errs)]))) if np.isfinite(errs).any() else float("inf")
+            rec_ = {"held_out_px": float(np.median(errs)), "held_out_mean_sq_px2": msq,
+                    "focal_px": float(np.mean([c.params[i] for i in f_idx])), "k": float(c.params[k_idx[0]])}
+            if kept is None:
+                kept = (name, errs, msq)
+            else:
+                significant, p = better(errs, kept[1], TEST_ALPHA)
+                gain = 1.0 - msq / kept[2] if kept[2] > 0 else 0.0
+                wins = significant and gain >= MIN_HELD_OUT_GAIN
+                rec_.update(p_value=p, gain=gain, beats=kept[0], won=wins)
+                if wins:
+                    kept = (name, errs, msq)
+            report["candidates"][name] = rec_
+        chosen = kept[0]
+    report["held_out_points"] = len(held)
+    focal_only = _fit(rec, CANDIDATES["focal"], num_threads)
+    report["error_focal_px"] = float(focal_only.compute_mean_reprojection_error())
+    out = focal_only if chosen == "focal" else _fit(rec, CANDIDATES[chosen], num_threads)
+    tried_k = [n for n in report["candidates"] if n != "focal"]
+    report["k_candidate"] = (report["candidates"][chosen if chosen != "focal" else tried_k[-1]]["k"]
+                             if tried_k else None)
+    report["k_kept"] = chosen != "focal"
+    report["error_k_px"] = float(out.compute_mean_reprojection_error()) if report["k_kept"] else None
+    report["chosen"] = chosen
+    cam = _only_camera(out)
     report["focal_px"] = float(np.mean([cam.params[i] for i in f_idx]))
     report["distortion_k"] = float(cam.params[k_idx[0]]) if k_idx else 0.0
-    log.info("focal length refined by bundle adjustment: %.1f -> %.1f px (%+.1f %%), k %.4f (%s), "
-             "reprojection error %.3f -> %.3f px", start, report["focal_px"], 100 * (report["focal_px"] / start - 1),
-             report["distortion_k"], "kept" if report["k_kept"] else "not kept: no gain", report["error_start_px"],
-             report["error_focal_px"])
-    return rec, report
+    log.info("intrinsics refined by bundle adjustment (%s, chosen on %d held-out points): focal length %.1f -> "
+             "%.1f px (%+.1f %%), k %.4f; reprojection error %.3f -> %.3f px", chosen, len(held), start,
+             report["focal_px"], 100 * (report["focal_px"] / start - 1), report["distortion_k"],
+             report["error_start_px"], float(out.compute_mean_reprojection_error()))
+    return out, report

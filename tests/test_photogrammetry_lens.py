@@ -301,36 +301,36 @@ def rig_in_a_room(seed: int, k1: float, start: float = 0.9, sigma_px: float = 0.
     return rec, plan.focal_px
 
 
-# Recorded over seeds 0-4 of rig_in_a_room (photogrammetry.intrinsics as of issue 21): with k1 = -0.1
-# the rule kept k every time, k = -0.034..-0.052, focal length -2.86..-3.07 %, mean reprojection
-# error lowered by 5.1-11.1 % (seed 0: 10.2 %); with k1 = 0 it kept none, k = -0.0024..+0.0019,
-# focal length -0.08..+0.14 %, gains -0.01..+0.17 % (seed 0: +0.17 %). The focal length goes first,
-# with k held at 0, and absorbs part of the distortion (f -3 %), so k alone then finds under
-# half of it: the bounds below take what that rule gives and what a better one would.
+# Recorded over seeds 0-4 of rig_in_a_room (photogrammetry.intrinsics as of issue 23: the parameters
+# chosen on held-out points): with k1 = -0.1 the joint focal + k candidate won every time (Wilcoxon
+# p 4e-8..0.016), k = -0.0998..-0.1046, focal length -0.05..+0.28 %; the rule before it (focal length
+# first with k = 0, then k alone if that lowered the mean error by 5 %) kept k = -0.034..-0.052 with
+# the focal length -2.9..-3.1 %. With k1 = 0 the focal length alone won 4 of 5 (p >= 0.47; seed 3:
+# k alone won at p 0.023 with k = +0.0019), focal length -0.08..+0.14 %.
 ROOM_SEED = 0
 
 
 @pytest.mark.parametrize("k1", [-0.1, 0.0], ids=["lens k1=-0.1", "pinhole"])
-def test_focal_k_rule_keeps_k_only_when_the_lens_distorts(k1):
-    """``refine_focal`` (focal length, then k only if it lowers the mean reprojection error by
-    ``K_MIN_GAIN``) on the close-up rig's views in a room (features out to the frame's corners,
-    :func:`rig_in_a_room`, no rendering): through k1 = -0.1 k is kept, barrel (k < 0) and 0.2-1.3x the
-    truth, the focal length within 5 %; through a pinhole k is put back to 0 and the focal length
-    ends within 0.5 %. Mutants seen to fail: ``K_MIN_GAIN = 0.99`` and never keeping k (lens);
-    ``K_MIN_GAIN = 0`` (pinhole: k kept for a 0.17 % gain)."""
+def test_intrinsics_chosen_on_held_out_points_find_the_lens(k1):
+    """``refine_focal`` chooses focal length alone, then k alone, or both jointly by the held-out
+    points' reprojection errors (a paired test), on the close-up rig's views in a room (features out
+    to the frame's corners, :func:`rig_in_a_room`, no rendering): through k1 = -0.1 the joint
+    candidate wins, k within 0.01 of the truth and the focal length within 1 % (issue 23's bounds);
+    through a pinhole the focal length alone wins, within 0.5 %, k = 0. Mutants seen to fail: no
+    joint candidate (lens: the focal length alone is kept, -2.9 %), ``TEST_ALPHA = 1`` (pinhole: the
+    joint candidate is kept, k -0.0029)."""
     from photogrammetry.intrinsics import refine_focal
 
     rec, f_true = rig_in_a_room(ROOM_SEED, k1)
     _, r = refine_focal(rec, num_threads=1)
-    gain = 1.0 - r["error_k_px"] / r["error_focal_px"]
-    print(f"k1 {k1}: focal {100 * (r['focal_px'] / f_true - 1):+.2f} % from "
-          f"{100 * (r['start_focal_px'] / f_true - 1):+.0f} %, k candidate {r['k_candidate']:+.4f}, kept {r['k_kept']} (error {r['error_focal_px']:.3f} -> "
-          f"{r['error_k_px']:.3f} px, {100 * gain:+.2f} %), {rec.num_points3D()} points")
+    print(f"k1 {k1}: chosen {r['chosen']}, focal {100 * (r['focal_px'] / f_true - 1):+.2f} % from "
+          f"{100 * (r['start_focal_px'] / f_true - 1):+.0f} %, k {r['distortion_k']:+.4f}; candidates "
+          + ", ".join(f"{n}: held-out {c['held_out_px']:.3f} px, p {c.get('p_value')}" for n, c in r["candidates"].items())
+          + f"; {r['held_out_points']} held-out points of {rec.num_points3D()}")
+    assert set(r["candidates"]) == {"focal", "focal_then_k", "focal_k"} and r["held_out_points"] > 100
+    assert abs(r["focal_px"] / f_true - 1) < (0.01 if k1 else 0.005)
     if k1:
-        assert r["k_kept"] and r["distortion_k"] == r["k_candidate"]
-        assert 0.2 * k1 > r["distortion_k"] > 1.3 * k1
-        assert abs(r["focal_px"] / f_true - 1) < 0.05
+        assert r["chosen"] == "focal_k" and r["k_kept"] and r["error_k_px"] is not None
+        assert abs(r["distortion_k"] - k1) < 0.01
     else:
-        assert not r["k_kept"] and r["distortion_k"] == 0.0
-        assert abs(r["k_candidate"]) < 0.01
-        assert abs(r["focal_px"] / f_true - 1) < 0.005
+        assert r["chosen"] == "focal" and not r["k_kept"] and r["distortion_k"] == 0.0

@@ -81,20 +81,18 @@ def test_size_is_checked_right_after_sfm_and_the_work_is_kept(closeup_first_run)
 
 def test_focal_length_without_exif_is_refined_to_within_2_percent(closeup_first_run):
     """Started 10 % low on photos without EXIF, the focal length ends within 2 % of the truth
-    (measured +0.4 %), and the rig's pinhole gives k nothing to find: tried, it is put back to 0
-    (measured: k alone lowered the mean reprojection error by 0.03 %, under ``K_MIN_GAIN``'s 5 %).
-    Mutants seen to fail: ``--intrinsics fixed`` behaviour for no-EXIF photos (focal stays at
-    -10 %); ``K_MIN_GAIN = 0`` (k kept for that 0.03 %). A lens that does distort:
-    ``test_photogrammetry_lens.py``."""
+    (measured +0.4 %), and the rig's pinhole gives k nothing to find: tried on the held-out points,
+    it is left at 0 (``photogrammetry.intrinsics``: the focal length alone is kept). Mutants seen to
+    fail: ``--intrinsics fixed`` behaviour for no-EXIF photos (focal stays at -10 %). A lens that
+    does distort: ``test_photogrammetry_lens.py``."""
     work, _, f_true, _ = closeup_first_run
     intr = json.loads((work / "sfm" / "result.json").read_text())["intrinsics"]
     print(f"focal: start {intr['start_focal_px']:.1f}, refined {intr['focal_px']:.1f}, truth {f_true:.1f} px; "
-          f"k candidate {intr['k_candidate']}, kept {intr['k_kept']} (mean reprojection error "
-          f"{intr['error_focal_px']:.4f} -> {intr['error_k_px']:.4f} px)")
+          f"k candidate {intr['k_candidate']}, kept {intr['k_kept']}; candidates {intr['candidates']}")
     assert intr["start_focal_px"] == pytest.approx(0.9 * f_true)
     assert abs(intr["focal_px"] / f_true - 1) < 0.02
     assert intr["k_candidate"] is not None, "k was not tried"
-    assert not intr["k_kept"] and intr["distortion_k"] == 0.0
+    assert not intr["k_kept"] and intr["distortion_k"] == 0.0 and intr["chosen"] == "focal"
 
 
 @pytest.mark.slow

@@ -318,3 +318,25 @@ def test_rendered_views_with_sensor_and_crop_jitter_verify(sample_berry_dir):
         assert any("outside the mask are not the background" in p for p in check_sample(clean, asset.keypoints_3d))
         bad = dict(s.meta, sensor={"window_px": 1})
         assert any(p.startswith("sensor ") for p in check_sample(dataclasses.replace(s, meta=bad), asset.keypoints_3d))
+
+
+def test_sharpen_is_an_unsharp_mask_drawn_last():
+    """``sharpen`` 0 (or absent, as in records written before it) changes nothing; above 0 the
+    picture gets sharper with the amount; its draw comes after every other, so turning it on moves
+    none of them. Mutant: sharpening applied after the JPEG (the bytes differ from the mask-then-JPEG
+    order), or drawn first (the window changes)."""
+    img = _picture()
+    base = _neutral()
+    assert np.array_equal(apply_sensor(img, base | {"sharpen": 0.0}), apply_sensor(img, base))
+    soft = _neutral(window_px=89)
+    v = [_lap_var(apply_sensor(img, soft | {"sharpen": a})) for a in (0.0, 1.0, 2.0)]
+    assert v[0] < v[1] < v[2] and v[2] > 2 * v[0]
+    # What it does at the photo window: x + a (x - G1(x)), before the JPEG.
+    n = min(int(soft["window_px"]), SIZE)
+    x = resize_square(img, n).astype(np.float32) / 255.0
+    x = x + np.float32(1.5) * (x - cv2.GaussianBlur(x, (0, 0), 1.0, sigmaY=1.0, borderType=cv2.BORDER_REFLECT_101))
+    want = resize_square(jpeg(np.clip(np.round(x * 255.0), 0, 255).astype(np.uint8), 90), SIZE)
+    assert np.array_equal(apply_sensor(img, soft | {"sharpen": 1.5, "jpeg_quality": 90}), want)
+    off, on = draw_sensor(SensorConfig(enabled=True), 7), draw_sensor(SensorConfig(enabled=True, sharpen=[1.0, 3.0]), 7)
+    assert off["sharpen"] == 0.0 and 1.0 <= on["sharpen"] <= 3.0
+    assert {k: x for k, x in on.items() if k != "sharpen"} == {k: x for k, x in off.items() if k != "sharpen"}
