@@ -47,6 +47,7 @@ import numpy as np
 from photogrammetry import scale as scalemod
 from photogrammetry.align import compare_cameras
 from photogrammetry.cameras import Camera, load_cameras_json, save_cameras_json
+from photogrammetry.intrinsics import WEAK_FOCAL_RISE_PCT
 from photogrammetry.keypoint_hints import KeypointHint, check_pixel_hint, parse_hint, point_from_pixel
 from photogrammetry.masks import ADD_BERRY_BACKGROUNDS, classify_background, compute_masks, manual_mask_path
 from photogrammetry.photos import PhotoSet, check_photos
@@ -435,9 +436,20 @@ def _intrinsics_report(photos: PhotoSet, sfm: SfmResult, refined: bool) -> dict:
                f"from {photos.focal_source} {photos.focal_px:.0f} px")
     else:
         how = f"{photos.focal_source}, held fixed"
-    return {"focal_px": focal, "start_focal_px": photos.focal_px, "start_source": photos.focal_source,
-            "refined": bool(refined), "source": how, "distortion_k": sfm.distortion_k,
-            "refinement": sfm.intrinsics or None}
+    out = {"focal_px": focal, "start_focal_px": photos.focal_px, "start_source": photos.focal_source,
+           "refined": bool(refined), "source": how, "distortion_k": sfm.distortion_k,
+           "refinement": sfm.intrinsics or None}
+    det = (sfm.intrinsics or {}).get("determination") or {}
+    if refined and det.get("rise_pct") is not None and det["rise_pct"] < WEAK_FOCAL_RISE_PCT:
+        out["warning"] = (
+            f"{photos.root}: the photos fix the focal length only weakly: moving it by {det['step_pct']:.0f} % "
+            f"(cameras and points re-adjusted) raises the mean squared reprojection error by {det['rise_pct']:.2f} % "
+            f"(under {WEAK_FOCAL_RISE_PCT:.0f} %; one sigma at least +-{det['sigma_pct']:.2f} %), so focal length and "
+            f"camera distance trade off (one ring at one elevation, or a long lens) and {focal:.0f} px may be off by "
+            f"several per cent. Photograph a second ring at another elevation, put the ChArUco board under the "
+            f"fruit (--board), or give the lens's focal length: --focal-px F --intrinsics fixed")
+        log.warning(out["warning"])
+    return out
 
 
 def _save_sfm(d: Path, r: SfmResult) -> None:
@@ -720,7 +732,8 @@ def assemble(run: _Run, recon: Reconstruction, scaled: Scaled, surf: Surface, t_
             board=sfm.board,
             size_check={"coarse_hull_m": scaled.size_m * extra, "range_m": list(run.size_range_m)},
             keypoints={k: (h.describe() if h else None) for k, h in run.hints.items()},
-            reused_from_work_folder=run.reused, warnings=photos.warnings, ground_truth=truth, timings_s=timings)
+            reused_from_work_folder=run.reused,
+            warnings=photos.warnings + ([recon.intrinsics["warning"]] if recon.intrinsics.get("warning") else []), ground_truth=truth, timings_s=timings)
         loaded = load_berry(tmp, verify_hash=False)
         loaded.extra["photogrammetry"] = {
             "photos": len(photos.names), "registered": len(sfm.registered),

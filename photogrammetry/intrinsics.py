@@ -19,7 +19,8 @@ out to the frame's corners): through k1 = -0.1 the joint candidate wins every ti
 -0.1046, focal length -0.05..+0.28 %; the rule before it (the focal length first with k = 0, then
 k alone when it lowered the mean reprojection error by 5 %) ended at the focal length -2.9..-3.1 %
 with k -0.034..-0.052: the focal length, freed first, absorbs part of the distortion. Through a
-pinhole the focal length alone wins 4 of 5 (k alone the fifth, k = +0.0019).
+pinhole the focal length alone wins 5 of 5 (on the Wilcoxon test alone, k alone won the fourth seed
+at p 0.023 with k = +0.0019, a 0.1 % gain: hence :data:`MIN_HELD_OUT_GAIN`).
 
 How the candidates behaved before the held-out choice (``benchmarks/intrinsics_bench.py``, run file
 ``benchmarks/results/runs/intrinsics-20261215T092023Z.json``: the virtual rig's 30 views at 640x480
@@ -160,6 +161,80 @@ def pycolmap_copy(rec):
     return pycolmap.Reconstruction(rec)
 
 
+PROFILE_STEP = 0.02  # the focal length moved by +-2 % for its profile (focal_determination)
+INLIER_PX = 4.0  # observations scored by the profile: those within COLMAP's 4 px filter at the optimum
+# Below this rise (%) of the mean squared reprojection error at +-PROFILE_STEP, add-berry warns that
+# the focal length is weakly determined. Simulated rig models (tests/test_photogrammetry_lens.py's
+# generator, k1 = 0, seeds 0-2): the close-up rig's two rings 6.3-7.4 %, one ring at 30 deg
+# 5.5-6.4 %, one ring through a 3x longer lens at 3x the distance 0.72-0.80 %.
+WEAK_FOCAL_RISE_PCT = 2.0
+
+
+def _squared_residuals(rec, keep=None) -> tuple[np.ndarray, list]:
+    """Squared reprojection error (px^2) of every observation ``(point id, image id, keypoint
+    index)`` of ``rec`` (or of those in ``keep``, in its order; inf where the point is gone or
+    behind the camera): the 3D point projected through its image's camera."""
+    if keep is None:
+        keep = [(int(pid), int(el.image_id), int(el.point2D_idx))
+                for pid, pt in rec.points3D.items() for el in pt.track.elements]
+    by_image: dict[int, list[int]] = {}
+    for n, (pid, image_id, _) in enumerate(keep):
+        if rec.exists_point3D(pid):
+            by_image.setdefault(image_id, []).append(n)
+    out = np.full(len(keep), np.inf)
+    for image_id, rows in by_image.items():
+        im = rec.image(image_id)
+        cam = rec.camera(im.camera_id)
+        pose = im.cam_from_world()
+        R, t = np.array(pose.rotation.matrix()), np.array(pose.translation)
+        X = np.array([rec.points3D[keep[n][0]].xyz for n in rows], float) @ R.T + t
+        xy = np.array([im.points2D[keep[n][2]].xy for n in rows], float)
+        front = X[:, 2] > 0
+        d = np.full(len(rows), np.inf)
+        if front.any():
+            d[front] = np.sum((np.asarray(cam.img_from_cam(X[front]), float) - xy[front]) ** 2, axis=1)
+        out[rows] = d
+    return out, keep
+
+
+def focal_determination(rec, num_threads: int = -1, step: float = PROFILE_STEP) -> dict:
+    """How well the photos determine the focal length of ``rec`` (a refined model): its profile.
+
+    The focal length is moved to (1 - ``step``) and (1 + ``step``) times its value and held there
+    while the cameras and points are bundle-adjusted again (k held); the rise of the sum of squared
+    reprojection errors over the observations within :data:`INLIER_PX` at the optimum gives the
+    curvature of the cost along the focal length with everything else free to compensate -- the
+    focal-distance trade-off included. ``sigma_pct`` is the profile's one-sigma width (the focal
+    length change that raises the sum by the noise variance estimated from the optimum's residuals,
+    delta chi^2 = 1), a lower bound on the real uncertainty (residuals are not independent); ``rise_pct``
+    the mean squared error's rise at +-``step``, which does not assume a noise model.
+    """
+    sq0, keys = _squared_residuals(rec)
+    inl = np.isfinite(sq0) & (sq0 < INLIER_PX ** 2)
+    keys = [k for k, i in zip(keys, inl) if i]
+    sq0 = sq0[inl]
+    if len(sq0) < 20:
+        return {"observations": int(len(sq0)), "sigma_pct": None, "rise_pct": None, "step_pct": 100 * step}
+    cam = _only_camera(rec)
+    f_idx = list(cam.focal_length_idxs())
+    ssr0 = float(np.sum(sq0))
+    rises = []
+    for s in (1.0 - step, 1.0 + step):
+        trial = pycolmap_copy(rec)
+        c = _only_camera(trial)
+        p = np.array(c.params)
+        p[f_idx] = p[f_idx] * s
+        c.params = p
+        _bundle_adjust(trial, focal=False, extra=False, num_threads=num_threads)
+        sq, _ = _squared_residuals(trial, keys)
+        # a point the adjustment dropped or turned behind a camera counts at the filter's limit
+        rises.append(float(np.sum(np.minimum(sq, 4 * INLIER_PX ** 2))) - ssr0)
+    rise = max(float(np.mean(rises)), 1e-12)
+    noise = ssr0 / max(2 * len(sq0) - 1, 1)  # per coordinate
+    return {"observations": int(len(sq0)), "step_pct": 100 * step,
+            "rise_pct": 100 * rise / ssr0, "sigma_pct": float(100 * step * np.sqrt(noise / rise))}
+
+
 def refine_focal(rec, num_threads: int = -1, refine_k: bool = True):
     """Refine the shared camera's focal length, and its radial term ``k`` where the photos support
     it, on a mapped model.
@@ -180,7 +255,8 @@ def refine_focal(rec, num_threads: int = -1, refine_k: bool = True):
     ``held_out_points``, ``k_candidate`` (k of the chosen candidate, or of the last one tried when
     none refining k was chosen; None when none was tried), ``k_kept``, and the mean reprojection
     errors ``error_start_px``, ``error_focal_px`` (focal length alone, whole model) and
-    ``error_k_px`` (the chosen model's, when it refines ``k``).
+    ``error_k_px`` (the chosen model's, when it refines ``k``), and ``determination``: how well the
+    photos fix the focal length (:func:`focal_determination`).
     """
     cam = _only_camera(rec)
     f_idx = list(cam.focal_length_idxs())
@@ -227,6 +303,7 @@ def refine_focal(rec, num_threads: int = -1, refine_k: bool = True):
     cam = _only_camera(out)
     report["focal_px"] = float(np.mean([cam.params[i] for i in f_idx]))
     report["distortion_k"] = float(cam.params[k_idx[0]]) if k_idx else 0.0
+    report["determination"] = focal_determination(out, num_threads)
     log.info("intrinsics refined by bundle adjustment (%s, chosen on %d held-out points): focal length %.1f -> "
              "%.1f px (%+.1f %%), k %.4f; reprojection error %.3f -> %.3f px", chosen, len(held), start,
              report["focal_px"], 100 * (report["focal_px"] / start - 1), report["distortion_k"],

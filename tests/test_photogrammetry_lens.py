@@ -12,11 +12,13 @@ points (sub-pixel). The SfM side (k recovered from rig photos, k rejected on a p
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
-from fixtures.photogrammetry import CAPTURE_ELEVATIONS, CLOSEUP_DISTANCE_M, CLOSEUP_FOCAL_MM, YCB_MESH
+from fixtures.photogrammetry import (CAPTURE_ELEVATIONS, CLOSEUP_DISTANCE_M, CLOSEUP_FOCAL_MM, YCB_MESH,
+                                    assert_hints_exist)
 
 from photogrammetry import rig
 from photogrammetry.cameras import Camera
@@ -240,21 +242,22 @@ def test_capture_records_the_lens_and_photographs_through_it(tmp_path):
 # ---- the focal/k rule (photogrammetry.intrinsics.refine_focal) on a lens that distorts -------------
 
 def rig_in_a_room(seed: int, k1: float, start: float = 0.9, sigma_px: float = 0.3, n_berry: int = 600,
-                  n_wall: int = 900):
+                  n_wall: int = 900, elevations_deg=CAPTURE_ELEVATIONS, zoom: float = 1.0):
     """A mapped SfM model (pycolmap) of the close-up rig's 30 views in a room, built from the truth
     instead of from photos: feature points on a berry-sized ellipsoid and on a wall 0.6 m round the
     turntable (so that, unlike on a sheet, features fill the frame out to its corners), observed
     through SIMPLE_RADIAL ``k1`` (OpenCV's k1) with ``sigma_px`` of noise; then "mapped" as
     ``photogrammetry.sfm`` maps: one camera, focal length held at ``start`` x the truth and k at 0,
-    a bundle adjustment, observations over 4 px dropped (COLMAP's filter), adjusted again.
+    a bundle adjustment, observations over 4 px dropped (COLMAP's filter), adjusted again. ``zoom``
+    multiplies the lens's focal length and the camera distance alike (the berry keeps its size).
     Returns ``(reconstruction, true focal px)``."""
     import pycolmap
 
     from photogrammetry.intrinsics import _bundle_adjust
 
     rng = np.random.default_rng([seed, 21])
-    plan = rig.default_plan(views=30, width=640, height=480, elevations_deg=CAPTURE_ELEVATIONS, seed=seed,
-                            distance_m=CLOSEUP_DISTANCE_M, focal_mm=CLOSEUP_FOCAL_MM)
+    plan = rig.default_plan(views=30, width=640, height=480, elevations_deg=tuple(elevations_deg), seed=seed,
+                            distance_m=CLOSEUP_DISTANCE_M * zoom, focal_mm=CLOSEUP_FOCAL_MM * zoom)
     cams, _ = rig.plan_cameras(plan, np.zeros(3))
     d = rng.normal(size=(n_berry, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
@@ -305,8 +308,9 @@ def rig_in_a_room(seed: int, k1: float, start: float = 0.9, sigma_px: float = 0.
 # chosen on held-out points): with k1 = -0.1 the joint focal + k candidate won every time (Wilcoxon
 # p 4e-8..0.016), k = -0.0998..-0.1046, focal length -0.05..+0.28 %; the rule before it (focal length
 # first with k = 0, then k alone if that lowered the mean error by 5 %) kept k = -0.034..-0.052 with
-# the focal length -2.9..-3.1 %. With k1 = 0 the focal length alone won 4 of 5 (p >= 0.47; seed 3:
-# k alone won at p 0.023 with k = +0.0019), focal length -0.08..+0.14 %.
+# the focal length -2.9..-3.1 %. With k1 = 0 the focal length alone won 5 of 5, focal length
+# -0.08..+0.14 % (on the Wilcoxon test alone, without MIN_HELD_OUT_GAIN, seed 3 kept k alone at
+# p 0.023 with k = +0.0019 for a 0.1 % gain).
 ROOM_SEED = 0
 
 
@@ -334,3 +338,33 @@ def test_intrinsics_chosen_on_held_out_points_find_the_lens(k1):
         assert abs(r["distortion_k"] - k1) < 0.01
     else:
         assert r["chosen"] == "focal" and not r["k_kept"] and r["distortion_k"] == 0.0
+
+
+def test_a_focal_length_the_photos_barely_fix_is_reported_and_warned_about():
+    """``focal_determination`` profiles the cost along the focal length with the cameras and points
+    free to compensate: on the close-up rig's two rings (no distortion) a 2 % focal change costs
+    6-7 % of mean squared error, through one ring with a 3x longer lens from 3x as far (the
+    focal-distance trade-off of a narrow field of view) under 1 %; add-berry's report then warns with
+    the remedies, naming options that exist."""
+    from types import SimpleNamespace
+
+    from photogrammetry.add_berry import _intrinsics_report
+    from photogrammetry.intrinsics import WEAK_FOCAL_RISE_PCT, focal_determination, refine_focal
+    from photogrammetry.sfm import cameras_from_reconstruction
+
+    dets, reports = {}, {}
+    for name, kw in {"two rings": {}, "one ring, long lens": dict(elevations_deg=(30.0,), zoom=3.0)}.items():
+        rec, f_true = rig_in_a_room(ROOM_SEED, 0.0, n_wall=0, **kw)
+        out, rep = refine_focal(rec, num_threads=1, refine_k=False)
+        det = focal_determination(out, num_threads=1)
+        assert det == pytest.approx(rep["determination"])  # what refine_focal reports
+        dets[name] = det
+        photos = SimpleNamespace(root=Path("photos"), focal_px=rep["start_focal_px"], focal_source="fallback")
+        sfm = SimpleNamespace(cameras=cameras_from_reconstruction(out)[0], intrinsics=rep, distortion_k=0.0)
+        reports[name] = _intrinsics_report(photos, sfm, True)
+        print(f"{name}: focal {100 * (rep['focal_px'] / f_true - 1):+.2f} % off, {det}")
+    assert dets["two rings"]["rise_pct"] > 2 * WEAK_FOCAL_RISE_PCT and "warning" not in reports["two rings"]
+    assert dets["one ring, long lens"]["rise_pct"] < WEAK_FOCAL_RISE_PCT / 2
+    assert dets["one ring, long lens"]["sigma_pct"] > 2 * dets["two rings"]["sigma_pct"]
+    msg = reports["one ring, long lens"]["warning"]
+    assert "weakly" in msg and {"--board", "--focal-px", "--intrinsics"} <= set(assert_hints_exist(msg))

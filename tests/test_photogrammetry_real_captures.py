@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 import trimesh
 import yaml
-from fixtures.photogrammetry import MIDDLEBURY
+from fixtures.photogrammetry import MIDDLEBURY, assert_hints_exist
 from PIL import Image
 
 from photogrammetry.add_berry import AddBerryOptions, add_berry
@@ -34,25 +34,6 @@ from photogrammetry.keypoint_hints import parse_hint
 from straw3d.berries.asset import load_berry
 from straw3d.cli import main as cli_main
 from straw3d.errors import BerryError, InputError
-
-OPTION = re.compile(r"(?<![\w-])--[a-z][a-z0-9-]*")
-
-
-def add_berry_help() -> str:
-    out = io.StringIO()
-    with redirect_stdout(out), pytest.raises(SystemExit):
-        cli_main(["add-berry", "--help"])
-    return out.getvalue()
-
-
-def assert_hints_exist(message: str) -> list[str]:
-    """Every ``--option`` an error names is one ``add-berry --help`` lists."""
-    known = set(OPTION.findall(add_berry_help()))
-    named = sorted(set(OPTION.findall(message)))
-    missing = [o for o in named if o not in known]
-    assert not missing, f"the error names options add-berry does not have: {missing}\n{message}"
-    return named
-
 
 def _copy_work(src, dst):
     shutil.copytree(src, dst)
