@@ -35,6 +35,11 @@ CAMERA_MODELS = ("SIMPLE_RADIAL", "SIMPLE_PINHOLE")
 EXHAUSTIVE_MAX_PHOTOS = 100
 # Below this |k| the radial term moves a pixel at the image corner by less than ~0.1 px.
 UNDISTORT_MIN_SHIFT_PX = 0.1
+# SIFT features per 1000 mask pixels (at the extraction size, SfmOptions' defaults) under which a
+# photo's fruit is called weakly textured. Measured on the rig's photos (30 views at 640x480, white
+# sheet, masks as add-berry makes them): the YCB orange scan median 10.4 (6.2-12.7), the YCB
+# strawberry scan median 16.8 (15.0-19.8); the Middlebury temple (real, 16 photos) 20.1 (14.7-21.9).
+FEW_FEATURES_PER_KPX = 13.0
 
 
 @dataclass
@@ -106,6 +111,9 @@ class SfmResult:
     # With a calibration board (photogrammetry.board): the SfM -> board alignment's summary, with
     # "metres_per_sfm_unit" (the metric scale) and "added" (photos registered from the board alone).
     board: dict | None = None
+    # SIFT features inside each photo's mask: {"per_photo": {name: [count, per 1000 mask px]},
+    # "median_per_kpx": ...} (feature_density)
+    features: dict | None = None
 
     def summary(self) -> dict:
         return {"registered": len(self.registered), "photos": len(self.registered) + len(self.unregistered),
@@ -113,7 +121,51 @@ class SfmResult:
                 "mean_reprojection_error_px": float(self.mean_reproj_error_px), "models": self.num_models,
                 "distortion_k": float(self.distortion_k), "level_residual_deg": self.level_residual_deg,
                 "intrinsics": self.intrinsics, "turntable": self.turntable, "board": self.board,
-                "timings_s": self.timings}
+                "features": self.features, "timings_s": self.timings}
+
+
+def feature_density(db, mask_dir, names: list[str], width: int, height: int, max_image_size: int) -> dict:
+    """SIFT features inside each photo's mask, from the feature database ``db`` (extracted with
+    those masks): ``{"per_photo": {name: [count, per 1000 mask pixels]}, "median_per_kpx"}``, the
+    mask area counted at the size features were extracted at (COLMAP downscales to
+    ``max_image_size``)."""
+    import cv2
+    import pycolmap
+
+    scale2 = min(1.0, max_image_size / max(width, height)) ** 2
+    database = pycolmap.Database.open(str(db))
+    try:
+        per = {}
+        for im in database.read_all_images():
+            if im.name not in names:
+                continue
+            n = int(database.num_keypoints_for_image(im.image_id))
+            mask = cv2.imread(str(Path(mask_dir) / (im.name + ".png")), cv2.IMREAD_GRAYSCALE)
+            area = float((mask > 127).sum()) * scale2 if mask is not None else 0.0
+            per[im.name] = [n, 1000.0 * n / area if area > 0 else 0.0]
+    finally:
+        database.close()
+    dens = [v[1] for v in per.values()]
+    return {"per_photo": per, "median_per_kpx": float(np.median(dens)) if dens else 0.0}
+
+
+def registration_failure_cause(num_models: int, unregistered: list[str], features: dict | None) -> str:
+    """Why photos stayed unregistered, as far as the features can tell: a nearly textureless skin
+    (the unregistered photos' median density under :data:`FEW_FEATURES_PER_KPX`) with the remedies
+    that exist for it, else separate models (too little overlap), else too few matches."""
+    per = (features or {}).get("per_photo", {})
+    dens = [per[n][1] for n in unregistered if n in per]
+    if dens and float(np.median(dens)) < FEW_FEATURES_PER_KPX:
+        counts = [per[n][0] for n in unregistered if n in per]
+        return (f"few features on the fruit: the unregistered photos have a median of {np.median(counts):.0f} SIFT "
+                f"features inside their masks, {np.median(dens):.1f} per 1000 mask pixels (under "
+                f"{FEW_FEATURES_PER_KPX:.0f}: a nearly textureless skin; a strawberry on the rig gives about 17, a "
+                f"smooth orange 10). Put the ChArUco board under the fruit so that every photo is placed from it "
+                f"(--board), photograph it on a textured turntable or background with that in the masks "
+                f"(--background scene), or take more photos per turn (a turn of at most ~10 degrees)")
+    if num_models > 1:
+        return "the photos fell into several separate models (too little overlap between some neighbouring views)"
+    return "too few matches on the unregistered photos (blur, glare, masks missing the berry, or large turns between photos)"
 
 
 def _colmap_cx(c_straw3d: float) -> float:
@@ -319,6 +371,7 @@ def run_sfm(photos: PhotoSet, mask_dir, work_dir, berry_id: str, options: SfmOpt
     pycolmap.extract_features(db, photos.root, image_names=photos.names, camera_mode=pycolmap.CameraMode.SINGLE,
                               reader_options=reader, extraction_options=extract, device=pycolmap.Device.cpu)
     timings["features"] = time.perf_counter() - t
+    features = feature_density(db, mask_dir, photos.names, photos.width, photos.height, opt.max_image_size)
 
     t = time.perf_counter()
     _match(db, len(photos.names), opt, opt.match_max_ratio, timings)
@@ -364,10 +417,12 @@ def run_sfm(photos: PhotoSet, mask_dir, work_dir, berry_id: str, options: SfmOpt
     timings["mapping_attempts"] = tries
 
     if not models:
+        weak = registration_failure_cause(0, photos.names, features)
         raise BerryError(berry_id, f"0 of {n} photos registered: structure from motion found no model. Likely "
-                         f"cause: too few features matched on the fruit (blurred or weakly textured photos, masks "
-                         f"that miss the berry, or too little overlap between neighbouring photos: use ~80 photos, "
-                         f"a turn of at most ~15 degrees between them)")
+                         f"cause: " + (weak if weak.startswith("few features") else
+                                       "too few features matched on the fruit (blurred or weakly textured photos, "
+                                       "masks that miss the berry, or too little overlap between neighbouring "
+                                       "photos: use ~80 photos, a turn of at most ~15 degrees between them)"))
     rec = models[best_id]
     intrinsics = {}
     if opt.refine_focal and not opt.refine_intrinsics_during_mapping:
@@ -389,10 +444,7 @@ def run_sfm(photos: PhotoSet, mask_dir, work_dir, berry_id: str, options: SfmOpt
     registered = [c.name for c in cams]
     unregistered = [nm for nm in photos.names if nm not in set(registered)]
     if len(registered) < opt.min_registered_fraction * n:
-        cause = ("the photos fell into several separate models (too little overlap between some neighbouring views)"
-                 if len(models) > 1 else
-                 "too few matches on the unregistered photos (blur, glare, masks missing the berry, or large turns "
-                 "between photos)")
+        cause = registration_failure_cause(len(models), unregistered, features)
         raise BerryError(berry_id, f"only {len(registered)} of {n} photos registered "
                          f"({100 * len(registered) / n:.0f}% < {100 * opt.min_registered_fraction:.0f}%), "
                          f"in the largest of {len(models)} model(s); likely cause: {cause}. "
@@ -406,7 +458,7 @@ def run_sfm(photos: PhotoSet, mask_dir, work_dir, berry_id: str, options: SfmOpt
                     mean_reproj_error_px=float(rec.compute_mean_reprojection_error()), num_models=len(models),
                     distortion_k=k, timings=timings, model_dir=model_dir,
                     level_residual_deg=float(tilt), turntable=tt_summary, intrinsics=intrinsics,
-                    board=board_summary)
+                    board=board_summary, features=features)
     if tilt > opt.max_level_residual_deg:
         log.warning("berry %s: no mapping attempt gave level cameras (best %.1f deg > %.1f): the model may be "
                     "depth-reversed; check qa/sheet.png", berry_id, tilt, opt.max_level_residual_deg)

@@ -186,6 +186,13 @@ def test_sfm_registers_every_rendered_photo_accurately(captured_photos, captured
     assert rep["centre_error_rel_max"] < 0.010, rep
     assert rep["rotation_error_deg_mean"] < 0.4, rep
     assert rep["rotation_error_deg_max"] < 0.6, rep
+    # The strawberry scan's skin is textured: every photo's features are above the weak-texture
+    # line (measured median 16.8, min 15.0 per 1000 mask px; the orange, below, 10.4).
+    from photogrammetry.sfm import FEW_FEATURES_PER_KPX
+
+    per = res.features["per_photo"]
+    assert sorted(per) == photos.names
+    assert min(v[1] for v in per.values()) > FEW_FEATURES_PER_KPX, res.features
 
 
 @pytest.mark.blender

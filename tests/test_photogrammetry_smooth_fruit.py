@@ -20,7 +20,7 @@ import cv2
 import numpy as np
 import pytest
 import trimesh
-from fixtures.photogrammetry import ORANGE_BOARD, ORANGE_DISTANCE_M
+from fixtures.photogrammetry import ORANGE_BOARD, ORANGE_DISTANCE_M, assert_hints_exist
 
 from photogrammetry.add_berry import AddBerryOptions, add_berry
 from photogrammetry.board import BoardSpec, parse_board
@@ -67,6 +67,15 @@ def test_smooth_orange_registers_and_reconstructs(orange_photos, tmp_path):
           f"of the length, centre error max {100 * qa['ground_truth']['cameras']['centre_error_rel_max']:.2f} %")
     assert qa["registered"] >= 0.9 * qa["photos"], qa["unregistered"]
     assert surf["chamfer_rel_length"] < 0.010, surf
+    # The peel is what a registration failure would be blamed on: its SIFT features per 1000 mask
+    # pixels are under the weak-texture line (measured median 10.4, max 12.7; the strawberry scan 16.8, min 15.0), and
+    # the cause then names the remedies that exist for a featureless skin (issue 23, item 6).
+    from photogrammetry.sfm import FEW_FEATURES_PER_KPX, registration_failure_cause
+
+    assert qa["features"]["median_per_kpx"] < FEW_FEATURES_PER_KPX, qa["features"]
+    cause = registration_failure_cause(1, sorted(qa["features"]["per_photo"]), qa["features"])
+    assert cause.startswith("few features on the fruit") and {"--board", "--background"} <= set(
+        assert_hints_exist(cause))
 
 
 @pytest.mark.blender
