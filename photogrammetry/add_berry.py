@@ -459,7 +459,7 @@ def _save_sfm(d: Path, r: SfmResult) -> None:
         "registered": r.registered, "unregistered": r.unregistered, "mean_reproj_error_px": r.mean_reproj_error_px,
         "num_models": r.num_models, "distortion_k": r.distortion_k, "timings": r.timings,
         "level_residual_deg": r.level_residual_deg, "intrinsics": r.intrinsics, "board": r.board,
-        "features": r.features})
+        "features": r.features, "baseline": r.baseline})
 
 
 def _load_sfm(d: Path) -> SfmResult | None:
@@ -473,7 +473,8 @@ def _load_sfm(d: Path) -> SfmResult | None:
                      points=pts["points"], point_colors=pts["colors"], mean_reproj_error_px=doc["mean_reproj_error_px"],
                      num_models=doc["num_models"], distortion_k=doc["distortion_k"], timings=doc["timings"],
                      model_dir=d / "model", level_residual_deg=doc["level_residual_deg"], intrinsics=doc["intrinsics"],
-                     board=doc.get("board"), features=doc.get("features"))
+                     board=doc.get("board"), features=doc.get("features"),
+                     baseline=doc.get("baseline"))
 
 
 # ---- 2. scale ------------------------------------------------------------------------------------
@@ -672,10 +673,11 @@ class QASummary:
     sheet: dict | None = None  # the QA sheet's files
     # SIFT features inside each photo's mask (photogrammetry.sfm.feature_density)
     features: dict | None = None
+    baseline: dict | None = None  # plain pycolmap beside the model (photogrammetry.baseline)
 
     def to_dict(self) -> dict:
         d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        for optional in ("sheet", "features"):
+        for optional in ("sheet", "features", "baseline"):
             if d[optional] is None:
                 del d[optional]
         return d
@@ -736,8 +738,9 @@ def assemble(run: _Run, recon: Reconstruction, scaled: Scaled, surf: Surface, t_
             board=sfm.board,
             size_check={"coarse_hull_m": scaled.size_m * extra, "range_m": list(run.size_range_m)},
             keypoints={k: (h.describe() if h else None) for k, h in run.hints.items()},
-            reused_from_work_folder=run.reused, features=sfm.features,
-            warnings=photos.warnings + ([recon.intrinsics["warning"]] if recon.intrinsics.get("warning") else []), ground_truth=truth, timings_s=timings)
+            reused_from_work_folder=run.reused, features=sfm.features, baseline=sfm.baseline,
+            warnings=photos.warnings + [w for w in (recon.intrinsics.get("warning"), (sfm.baseline or {}).get("warning"))
+                                        if w], ground_truth=truth, timings_s=timings)
         loaded = load_berry(tmp, verify_hash=False)
         loaded.extra["photogrammetry"] = {
             "photos": len(photos.names), "registered": len(sfm.registered),

@@ -85,12 +85,15 @@ class SfmOptions:
     mapping_attempts: int = rng(1, 100, 4, integer=True)
     # Tripod cameras are level to about a degree; a depth-reversed model is tens of degrees off.
     max_level_residual_deg: float = rng(0.0, 180.0, 5.0, lo_open=True)
-    # After mapping: photogrammetry.intrinsics.refine_focal (focal length, then k only if it
-    # pays). Off for EXIF intrinsics. Freeing f and k together (squared loss) drifted f 23 %, k to -2.8.
+    # After mapping: photogrammetry.intrinsics.refine_focal (the focal length, and k where held-out
+    # points support it). Off for EXIF intrinsics.
     refine_focal: bool = flag(False)
     # "auto": refine the model under the turntable prior (photogrammetry/turntable.py) when the
     # photos are a turntable session, else keep free cameras; "on": require it; "off": never.
     turntable: str = choice(TURNTABLE_MODES, "auto")
+    # photogrammetry/baseline.py: plain pycolmap (its defaults, unmasked photos) beside the model,
+    # compared on held-out points; recorded in qa.json ("baseline"), the model kept is ours.
+    plain_baseline: bool = flag(True)
 
 
 @dataclass
@@ -114,6 +117,8 @@ class SfmResult:
     # SIFT features inside each photo's mask: {"per_photo": {name: [count, per 1000 mask px]},
     # "median_per_kpx": ...} (feature_density)
     features: dict | None = None
+    # photogrammetry.baseline.compare_with_plain's record (SfmOptions.plain_baseline), or None
+    baseline: dict | None = None
 
     def summary(self) -> dict:
         return {"registered": len(self.registered), "photos": len(self.registered) + len(self.unregistered),
@@ -121,7 +126,7 @@ class SfmResult:
                 "mean_reprojection_error_px": float(self.mean_reproj_error_px), "models": self.num_models,
                 "distortion_k": float(self.distortion_k), "level_residual_deg": self.level_residual_deg,
                 "intrinsics": self.intrinsics, "turntable": self.turntable, "board": self.board,
-                "features": self.features, "timings_s": self.timings}
+                "features": self.features, "baseline": self.baseline, "timings_s": self.timings}
 
 
 def feature_density(db, mask_dir, names: list[str], width: int, height: int, max_image_size: int) -> dict:
@@ -432,6 +437,14 @@ def run_sfm(photos: PhotoSet, mask_dir, work_dir, berry_id: str, options: SfmOpt
         rec, intrinsics = refine_focal(rec, num_threads=opt.num_threads)
         tilt = level_residual_deg(cameras_from_reconstruction(rec)[0])  # judged with the refined focal length
         timings["refine_focal"] = time.perf_counter() - t
+    baseline = None
+    if opt.plain_baseline:
+        from photogrammetry.baseline import run_baseline
+
+        # Scored on the model as mapped (and refined): the turntable prior below is a further constraint.
+        baseline = run_baseline(photos, work / "plain", rec, opt.seed, opt.num_threads, EXHAUSTIVE_MAX_PHOTOS,
+                                opt.max_num_features, berry_id)
+        timings["plain_baseline"] = baseline["seconds"]
     t = time.perf_counter()
     tt_summary = apply_turntable_prior(rec, opt.turntable, berry_id)
     timings["turntable"] = time.perf_counter() - t
@@ -458,7 +471,7 @@ def run_sfm(photos: PhotoSet, mask_dir, work_dir, berry_id: str, options: SfmOpt
                     mean_reproj_error_px=float(rec.compute_mean_reprojection_error()), num_models=len(models),
                     distortion_k=k, timings=timings, model_dir=model_dir,
                     level_residual_deg=float(tilt), turntable=tt_summary, intrinsics=intrinsics,
-                    board=board_summary, features=features)
+                    board=board_summary, features=features, baseline=baseline)
     if tilt > opt.max_level_residual_deg:
         log.warning("berry %s: no mapping attempt gave level cameras (best %.1f deg > %.1f): the model may be "
                     "depth-reversed; check qa/sheet.png", berry_id, tilt, opt.max_level_residual_deg)

@@ -243,3 +243,27 @@ def test_middlebury_temple_registers_and_matches_calibration(tmp_path):
     assert rep["rotation_error_deg_max"] < 1.5, rep
     assert rep["centre_error_rel_mean"] < 0.004, rep
     assert rep["centre_error_rel_max"] < 0.008, rep
+
+    # The plain baseline (pycolmap's defaults, unmasked photos) beside it, on held-out points.
+    # Measured (three runs, 1 and 2 threads): plain 13/16 registered, held-out median 0.154-0.159 px
+    # against Straw3D's 0.146-0.154 px (p 0.97-0.996 for plain being better). With Straw3D's focal
+    # length held 7 % low (0.169-0.174 px) the plain model wins (p 1e-6..5e-5) although it registers
+    # fewer photos: the comparison can fail (mutant rejected: the test's sides swapped in
+    # compare_with_plain).
+    import pycolmap
+
+    from photogrammetry.baseline import compare_with_plain, plain_reconstruction
+
+    b = res.baseline
+    print("plain baseline:", b)
+    assert b["winner"] == "straw3d" and b["registered"] == 16 and b["held_out_points"] > 100, b
+    assert b["plain_held_out_px"] > 0 and 0 <= b["p_value"] <= 1
+    plain = plain_reconstruction(MIDDLEBURY, photos.names, tmp_path / "plain", 0, -1, 100, 2048)
+    assert plain.num_reg_images() == b["plain_registered"]
+    wrong = pycolmap.Reconstruction(res.model_dir)
+    cam = next(iter(wrong.cameras.values()))
+    cam.params = np.r_[cam.params[0] * 0.93, cam.params[1:]]
+    worse = compare_with_plain(wrong, plain, num_threads=1)
+    print("with the focal length 7 % low:", worse)
+    assert worse["held_out_px"] > b["held_out_px"] and worse["p_value"] < 0.05
+    assert worse["winner"] == "plain"
