@@ -24,8 +24,10 @@ with what the sparse model knows:
    ``dense_surface.auto_outlier_views``: one bad mask carves nothing) projected back and grown by
    a few pixels. GrabCut sometimes takes in a flat-coloured patch of the background that touches
    the berry's outline and carries no keypoint; the other photos see another background there,
-   so the hull does not hold it. Skipped when the hull cuts a median of more than 3 % off each
-   mask: then the cameras disagree (a focal length far off), not the masks.
+   so the hull does not hold it. When the hull cuts a median of more than 3 % off each mask the
+   cameras and the masks contradict each other (a focal length far off, say): add-berry stops
+   there, before the surface, with an error naming the remedies. The cut per photo is in
+   ``qa/qa.json: masks.consensus``.
 
 A photo's ``masks/<stem>.png`` still overrides (``masks.read_manual_mask``); a photo that did not
 register has no seeds and gets an empty mask (it is not used downstream).
@@ -51,13 +53,13 @@ log = logging.getLogger(__name__)
 BACKGROUND_RADIUS = 2.0
 # The fruit cannot leave the cluster's sphere grown by this much (its tip, points not found on it).
 BOUND_RADIUS = 1.3
-MIN_OBJECT_POINTS = 30
+MIN_OBJECT_POINTS = 30  # fewer sparse points on the object than this: not enough to seed masks
 CONSENSUS_RESOLUTION = 64  # voxels along the sphere's box for agree_across_views
 CONSENSUS_SLACK_PX = 3
-# Above this median cut the cameras, not the masks, disagree. Measured (benchmarks/backgrounds_bench.py,
+# Above this median cut the cameras and the masks contradict each other (add-berry stops). Measured (benchmarks/backgrounds_bench.py,
 # "consensus"): rig table 0.05 %, clutter 0.0 % (photo_010's bad mask: 30 %); the temple with its
 # focal length held at the 768 px no-EXIF start (calibrated: 1523 px) 5.2 %.
-CONSENSUS_MAX_MEDIAN_CUT = 0.03  # fewer sparse points on the object than this: not enough to seed masks
+CONSENSUS_MAX_MEDIAN_CUT = 0.03
 MIN_SEEDS_PER_PHOTO = 6
 HULL_GROWTH = 0.15  # the "probably foreground" hull grows by this fraction of its equivalent diameter
 GRABCUT_ITERATIONS = 3
@@ -243,11 +245,9 @@ def agree_across_views(masks: dict, cams: list[Camera], cluster: ObjectCluster,
     # A few photos lose a patch; when most lose a slice, the cameras (not the masks) disagree --
     # a wrong focal length, say -- and the hull would cut the berry: keep the masks then.
     report = {"median_cut": float(np.median(cut)), "max_cut": float(np.max(cut)),
-              "max_cut_photo": names[int(np.argmax(cut))], "applied": True}
+              "max_cut_photo": names[int(np.argmax(cut))], "applied": True,
+              "per_photo_cut": {n: round(float(c), 5) for n, c in zip(names, cut)}}
     if float(np.median(cut)) > CONSENSUS_MAX_MEDIAN_CUT:
-        log.warning("scene masks: the masks' visual hull cuts a median %.1f%% off each mask: the cameras do not "
-                    "agree well enough to check the masks against each other; kept as cut by GrabCut",
-                    100 * float(np.median(cut)))
         return masks, {**report, "applied": False, "reason": "the cameras disagree"}
     return out, report
 
@@ -312,6 +312,17 @@ def compute_scene_masks(photo_paths: list[Path], cams: list[Camera], model_dir, 
     consensus_report = None
     if consensus and refine and auto:
         agreed, consensus_report = agree_across_views({**manual_masks, **auto}, cams, cluster)
+        if consensus_report.get("reason") == "the cameras disagree":
+            # Most masks lose a slice to the others' hull: the cameras and the masks contradict each
+            # other, and a surface carved from them would lose part of the fruit. Stop here, before
+            # the surface, with the masks written (kept in --keep-work's masks/).
+            raise _named(berry_id, InputError(folder, (
+                f"the masks' visual hull cuts a median {100 * consensus_report['median_cut']:.1f} % off each "
+                f"mask (over {100 * CONSENSUS_MAX_MEDIAN_CUT:.0f} %; most: {consensus_report['max_cut_photo']}, "
+                f"{100 * consensus_report['max_cut']:.1f} %): the cameras contradict the masks, and a surface "
+                f"carved from them would lose part of the fruit. Most often the cameras are off: give the lens's "
+                f"focal length (--focal-px F --intrinsics fixed) or put the ChArUco board in view (--board); if "
+                f"the masks are wrong instead, {hint}")))
         for n in auto:
             stats[n]["fruit_fraction_before_consensus"] = stats[n]["fruit_fraction"]
             stats[n]["fruit_fraction"] = float((agreed[n] > 0).mean())

@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pytest
-from fixtures.photogrammetry import MIDDLEBURY, YCB_MESH
+from fixtures.photogrammetry import MIDDLEBURY, YCB_MESH, assert_hints_exist
 
 from photogrammetry import scene_masks
 from photogrammetry.capture import composite_photo, load_true_silhouettes
@@ -206,8 +207,14 @@ def test_temple_scene_masks_agree_with_its_sheet_masks(tmp_path):
     photos = check_photos(MIDDLEBURY)
     compute_masks(photos.paths, tmp_path / "sheet", "black", "temple")
     scene_masks.whole_frame_masks(photos.paths, tmp_path / "full")
-    sfm = run_sfm(photos, tmp_path / "full", tmp_path / "sfm", "temple", SfmOptions(seed=0, num_threads=1))
-    scene_masks.compute_scene_masks(photos.paths, sfm.cameras, sfm.model_dir, tmp_path / "masks", "temple")
+    # As add-berry maps photos without EXIF: the focal length refined from its 768 px start. Held at
+    # the start (calibrated: 1523 px) the masks' hull cut a median 5.2 % off each mask and
+    # compute_scene_masks stops (test_cameras_that_contradict_the_masks_stop_before_the_surface).
+    sfm = run_sfm(photos, tmp_path / "full", tmp_path / "sfm", "temple",
+                  SfmOptions(seed=0, num_threads=1, refine_focal=True))
+    stats = scene_masks.compute_scene_masks(photos.paths, sfm.cameras, sfm.model_dir, tmp_path / "masks", "temple")
+    print("temple: consensus", {k: v for k, v in stats["consensus"].items() if k != "per_photo_cut"})
+    assert stats["consensus"]["applied"] and sorted(stats["consensus"]["per_photo_cut"]) == sorted(sfm.registered)
     ious = []
     for n in sfm.registered:
         a = cv2.imread(str(tmp_path / "masks" / (n + ".png")), cv2.IMREAD_GRAYSCALE) > 127
@@ -216,8 +223,9 @@ def test_temple_scene_masks_agree_with_its_sheet_masks(tmp_path):
     ious = np.array(ious)
     print(f"temple: {len(sfm.registered)}/16 registered on whole photos; scene vs sheet mask IoU mean "
           f"{ious.mean():.4f} min {ious.min():.4f}")
-    # Measured: 16/16; mean 0.9679, min 0.9293 (templeSR0004: the sheet mask takes in a fold of the
-    # cloth). Margins 0.015 and 0.03.
+    # Measured: 16/16; mean 0.9629, min 0.9239 with the focal length refined (0.9679 / 0.9293 when
+    # it was held at 768 px and the masks were not checked against each other; templeSR0004: the
+    # sheet mask takes in a fold of the cloth). Margins 0.01 and 0.024.
     assert len(sfm.registered) == 16
     assert ious.mean() >= 0.953 and ious.min() >= 0.90
 
@@ -235,6 +243,35 @@ def test_too_few_object_points_names_the_berry_photos_and_options(table_run, tmp
     with pytest.raises(InputError, match=r"24 of 24 registered photos see fewer than 10000 .*photo_000\.jpg"):
         scene_masks.compute_scene_masks(photos.paths, sfm.cameras, sfm.model_dir, tmp_path / "m", "ycb_table",
                                         min_seeds_per_photo=10_000)
+
+
+TURN_DEG = 3.0
+
+
+def test_cameras_that_contradict_the_masks_stop_before_the_surface(table_run, tmp_path):
+    """The masks checked against each other (``agree_across_views``): with the table capture's own
+    cameras a median cut near 0 and the cut of every photo in the report; with every camera turned
+    by TURN_DEG about a random axis (cameras that no longer agree with each other) the hull cuts
+    most masks and the masks step stops, naming the berry, what was measured and options that
+    exist."""
+    import dataclasses
+
+    photos_dir, work, photos, sfm, stats = table_run
+    cons = stats["consensus"]
+    assert cons["applied"] and cons["median_cut"] < 0.01 and sorted(cons["per_photo_cut"]) == sorted(sfm.registered)
+    rng = np.random.default_rng(0)
+    wrong = []
+    for c in sfm.cameras:  # each camera turned by TURN_DEG about a random axis through its centre
+        axis = rng.normal(size=3)
+        R = cv2.Rodrigues(np.deg2rad(TURN_DEG) * axis / np.linalg.norm(axis))[0] @ c.R
+        wrong.append(dataclasses.replace(c, R=R, t=-R @ c.centre))
+    with pytest.raises(InputError) as e:
+        scene_masks.compute_scene_masks(photos.paths, wrong, sfm.model_dir, tmp_path / "m", "ycb_table")
+    msg = str(e.value)
+    print(msg)
+    assert "ycb_table" in msg and re.search(r"cuts a median \d+\.\d % off each mask", msg)
+    assert {"--focal-px", "--intrinsics", "--board", "--background"} <= set(assert_hints_exist(msg))
+    assert len(list((tmp_path / "m").glob("*.png"))) == len(photos.names)  # the masks are kept
 
 
 def test_manual_masks_override_scene_masks(table_run, tmp_path):
