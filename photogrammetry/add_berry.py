@@ -49,60 +49,24 @@ from photogrammetry.align import compare_cameras
 from photogrammetry.cameras import Camera, load_cameras_json, save_cameras_json
 from photogrammetry.intrinsics import WEAK_FOCAL_RISE_PCT
 from photogrammetry.keypoint_hints import KeypointHint, check_pixel_hint, parse_hint, point_from_pixel
-from photogrammetry.masks import ADD_BERRY_BACKGROUNDS, classify_background, compute_masks, manual_mask_path
+from photogrammetry.masks import classify_background, compute_masks, manual_mask_path
+# The options are declared in photogrammetry/options.py; imported here for add_berry's callers.
+from photogrammetry.options import AddBerryOptions  # noqa: F401
 from photogrammetry.photos import PhotoSet, check_photos
 from photogrammetry.scene_masks import compute_scene_masks, whole_frame_masks
-from photogrammetry.sfm import SfmOptions, SfmResult, run_sfm, undistort
+from photogrammetry.sfm import SfmResult, run_sfm, undistort
 from photogrammetry.texture_bake import atlas_cell_px, atlas_fits
 from straw3d import atomic
-from straw3d.berries.asset import RIPENESS, load_berry, validate_id, write_berry_yaml
+from straw3d.berries.asset import load_berry, validate_id, write_berry_yaml
 from straw3d.berries.frame import BERRY_SIZE_RANGE_M
-from straw3d.config_file import choice, flag, rng, section, text, validate
+from straw3d.config_file import validate
 from straw3d.errors import BerryError, InputError, Straw3DError
-from straw3d.seeds import SEED_RANGE
 
 log = logging.getLogger(__name__)
 
-INTRINSICS = ("auto", "fixed", "refine")
-CALYX = ("auto", "none")
-DENSE_METHODS = ("auto", "hull", "colmap")  # photogrammetry.dense_surface.METHODS, without its imports
 WORK_FORMAT = 1  # bump when a stage's files change: older kept work folders are then recomputed
 WORK_MARKER = "straw3d-work.json"
 SIZE_HULL_RESOLUTION = 48  # voxels along the longest side of the coarse hull the size check measures
-
-
-@dataclass
-class AddBerryOptions:
-    """add_berry's options (the ``straw3d add-berry`` flags, a build's ``reconstruct:`` mapping),
-    checked by straw3d.config_file.validate before a photo is opened."""
-
-    background: str = choice(ADD_BERRY_BACKGROUNDS, "auto")  # photogrammetry.masks.ADD_BERRY_BACKGROUNDS
-    scale: str | None = text(None, optional=True)  # see photogrammetry.scale.parse_scale
-    seed: int = rng(*SEED_RANGE, 0, integer=True)
-    resolution: int = rng(8, 4096, 128, integer=True)  # visual hull voxels along the longest side
-    refine: bool = flag(True)  # photo-consistency refinement of the hull
-    dense_method: str = choice(DENSE_METHODS, "auto")
-    target_faces: int = rng(100, 10**7, 20000, integer=True)
-    texture_size: int = rng(64, 32768, 1024, integer=True)
-    num_threads: int = rng(-1, 4096, -1, integer=True)  # -1: all cores
-    cultivar: str = text("unknown")
-    ripeness: str = choice(RIPENESS, "unknown")
-    licence: str = text("")
-    attribution: str = text("")
-    overwrite: bool = flag(False)
-    # the work folder (masks, SfM model, mesh): kept, and reused by a rerun
-    keep_work: str | None = text(None, optional=True, what="a folder path")
-    # "x,y,z" (kept mesh's coordinates) or "photo.jpg:u,v" (photogrammetry.keypoint_hints)
-    top: str | None = text(None, optional=True)
-    tip: str | None = text(None, optional=True)
-    calyx: str = choice(CALYX, "auto")  # "none": no calyx on this object (then --top is required)
-    # raise the berry size check's upper bound (12 cm) for other objects
-    max_size_cm: float | None = rng(0.5, 500.0, None, lo_open=True, optional=True)
-    focal_px: float | None = rng(0.0, 1e6, None, lo_open=True, optional=True)  # starting focal length without EXIF
-    intrinsics: str = choice(INTRINSICS, "auto")  # auto: fixed with EXIF, refined without; fixed; refine
-    # a ChArUco board under the fruit (photogrammetry.board.parse_board): poses, scale
-    board: str | None = text(None, optional=True)
-    sfm: SfmOptions = section(SfmOptions)  # photogrammetry.sfm.SfmOptions: each field declares its check
 
 
 # ---- the run: options checked, work folder, steps ------------------------------------------------

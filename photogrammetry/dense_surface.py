@@ -29,13 +29,14 @@ import numpy as np
 import trimesh
 
 from photogrammetry.clean_mesh import clean_mesh, largest_component
+from photogrammetry.options import DENSE_METHODS as METHODS
+from photogrammetry.options import RESOLUTION_RANGE
 from photogrammetry.photo_consistency import refine_surface
 from photogrammetry.visual_hull import visual_hull
 from straw3d.errors import InputError
 
 log = logging.getLogger(__name__)
 
-METHODS = ("auto", "hull", "colmap")
 # One view in this many may have a wrong mask without carving the hull (k-of-n carving): measured on
 # 30 rig photos, two masks each missing a 25 % wedge gave Chamfer 5.0 % of the length with k = 0
 # and 0.63 % with k = 1, while clean masks cost 0.41 -> 0.58 % (hull alone, 96^3; with the
@@ -111,8 +112,9 @@ def dense_surface(images: list[np.ndarray], masks: list[np.ndarray], cameras, bb
     """
     if not (len(images) == len(masks) == len(cameras)):
         raise InputError(None, f"{len(images)} images, {len(masks)} masks, {len(cameras)} cameras: need one of each per photo")
-    if not 16 <= resolution <= 512:
-        raise InputError(None, f"resolution {resolution} must be in [16, 512]", field="resolution")
+    lo, hi = RESOLUTION_RANGE  # declared once (photogrammetry/options.py); add-berry checks it up front
+    if not lo <= resolution <= hi:
+        raise InputError(None, f"resolution {resolution} must be in [{lo}, {hi}]", field="resolution")
     chosen = pick_method(method, colmap_sparse)
     timings = {}
     if chosen == "colmap":

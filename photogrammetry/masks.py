@@ -21,8 +21,6 @@ import numpy as np
 from straw3d.errors import BerryError, InputError
 
 BACKGROUND_CHOICES = ("white", "black", "auto")  # what segment() takes
-# What add-berry takes: "scene" segments from the SfM sparse points (photogrammetry/scene_masks.py).
-ADD_BERRY_BACKGROUNDS = ("auto", "white", "black", "scene")
 # A sheet's border, after the smooth backdrop fit, varies by sensor noise and JPEG ringing (a few
 # grey levels); a table or a room by tens. Measured (robust spread, grey levels): rig white
 # sheet 0.71-0.74, temple black cloth 0.34-2.67, rig table and clutter 20.8-33.5

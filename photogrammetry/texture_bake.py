@@ -15,6 +15,7 @@ import numpy as np
 import trimesh
 from PIL import Image
 
+from photogrammetry.options import TEXTURE_SIZE_RANGE
 from straw3d.errors import InputError
 from straw3d.geometry.image_sampling import pixels_to_uv, sample_bilinear, uv_to_pixels
 
@@ -138,8 +139,9 @@ def bake_texture(mesh: trimesh.Trimesh, images, masks, cameras, size: int = 1024
 
     if not (len(images) == len(masks) == len(cameras)):
         raise InputError(None, f"{len(images)} images, {len(masks)} masks, {len(cameras)} cameras: need one of each")
-    if not 64 <= size <= 8192:
-        raise InputError(None, f"texture size {size} must be in [64, 8192]", field="size")
+    lo, hi = TEXTURE_SIZE_RANGE  # declared once (photogrammetry/options.py); add-berry checks it up front
+    if not lo <= size <= hi:
+        raise InputError(None, f"texture size {size} must be in [{lo}, {hi}]", field="size")
     for i, (im, c) in enumerate(zip(images, cameras)):
         if np.asarray(im).shape[:2] != (c.height, c.width) or np.asarray(im).ndim != 3:
             raise InputError(getattr(c, "name", f"view {i}"), f"expected an RGB image {c.height}x{c.width}, got {np.asarray(im).shape}")

@@ -49,6 +49,7 @@ class Check:
     only_with: tuple | None = None  # (sibling, value): a set value needs sibling == value
     exists: bool = False  # folder: must exist (a directory)
     of: type | None = None  # overrides: the dataclass whose fields the mapping sets
+    help: str = ""  # what the setting does, for people: a command's --help is built from it
 
 
 def _field(check: Check, default, **kw):
@@ -59,14 +60,14 @@ def _field(check: Check, default, **kw):
     return field(default=default, metadata={_CHECK: check}, **kw)
 
 
-def rng(lo, hi, default=dataclasses.MISSING, *, integer=False, lo_open=False, optional=False, at_least=None):
+def rng(lo, hi, default=dataclasses.MISSING, *, integer=False, lo_open=False, optional=False, at_least=None, help=""):
     """A number in [lo, hi] (``lo_open``: (lo, hi]); ``integer``: an int; ``at_least``: a sibling field."""
-    return _field(Check("number", lo, hi, integer=integer, lo_open=lo_open, optional=optional, at_least=at_least),
-                  default)
+    return _field(Check("number", lo, hi, integer=integer, lo_open=lo_open, optional=optional, at_least=at_least,
+                        help=help), default)
 
 
-def choice(options, default=dataclasses.MISSING, *, optional=False, only_with=None):
-    return _field(Check("choice", options=tuple(options), optional=optional, only_with=only_with), default)
+def choice(options, default=dataclasses.MISSING, *, optional=False, only_with=None, help=""):
+    return _field(Check("choice", options=tuple(options), optional=optional, only_with=only_with, help=help), default)
 
 
 def interval(lo, hi, default=dataclasses.MISSING, *, integer=False):
@@ -79,13 +80,13 @@ def vector(n, lo, hi, default=dataclasses.MISSING, *, integer=False, what="", op
     return _field(Check("vector", lo, hi, integer=integer, n=n, what=what, optional=optional), default)
 
 
-def flag(default=dataclasses.MISSING, *, only_with=None):
+def flag(default=dataclasses.MISSING, *, only_with=None, help=""):
     """true or false; ``only_with=(sibling, value)``: true needs the sibling at that value."""
-    return _field(Check("flag", only_with=only_with), default)
+    return _field(Check("flag", only_with=only_with, help=help), default)
 
 
-def text(default=dataclasses.MISSING, *, optional=False, what="a string", only_with=None):
-    return _field(Check("text", optional=optional, what=what, only_with=only_with), default)
+def text(default=dataclasses.MISSING, *, optional=False, what="a string", only_with=None, help=""):
+    return _field(Check("text", optional=optional, what=what, only_with=only_with, help=help), default)
 
 
 def folder(default=dataclasses.MISSING, *, optional=False, what="a folder", exists=False):
@@ -328,3 +329,20 @@ def sets_source(source, items) -> str | None:
     if not items:
         return None if source is None else str(source)
     return f"{source if source is not None else 'built-in defaults'} with --set {' '.join(map(str, items))}"
+
+
+def settings_of(cls) -> list[str]:
+    """The fields of the dataclass ``cls`` that declare a check (its settings; sections left out)."""
+    return [f.name for f in dataclasses.fields(cls) if _CHECK in f.metadata]
+
+
+def check_of(cls, name: str) -> Check:
+    """The :class:`Check` the dataclass ``cls`` declares for its field ``name``."""
+    f = {f.name: f for f in dataclasses.fields(cls)}[name]
+    return f.metadata[_CHECK]
+
+
+def default_of(cls, name: str):
+    """The default the dataclass ``cls`` declares for its field ``name``."""
+    f = {f.name: f for f in dataclasses.fields(cls)}[name]
+    return f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default

@@ -103,8 +103,9 @@ def test_train_set_and_add_berry_options_share_the_validator():
     sfm = importlib.import_module("photogrammetry.sfm")
     with pytest.raises(InputError, match=r"build.reconstruct.sfm.turntable: expected one of \('auto', 'on', 'off'\)"):
         add_berry.add_berry("photos", "b1", "berries", add_berry.AddBerryOptions(sfm=sfm.SfmOptions(turntable="yes")))
-    # the one declared choice of dense methods is dense_surface's (kept out of add_berry's imports)
-    assert add_berry.DENSE_METHODS == importlib.import_module("photogrammetry.dense_surface").METHODS
+    # the one declared choice of dense methods (photogrammetry/options.py) is dense_surface's
+    assert importlib.import_module("photogrammetry.dense_surface").METHODS is importlib.import_module(
+        "photogrammetry.options").DENSE_METHODS
 
 
 def test_train_reads_the_config_train_section_under_preset_and_set(tmp_path):

@@ -4,7 +4,21 @@ from __future__ import annotations
 
 import argparse
 
+from straw3d.commands.options_cli import add_options, options_from_args
 from straw3d.processes import BLENDER_DEVICES
+
+# add-berry's flags: AddBerryOptions' fields (photogrammetry/options.py declares each one's type,
+# default, range or choices and help); only the spellings that are not the field's name are here.
+ADD_BERRY_FLAGS = {"dense_method": "--dense", "target_faces": "--faces", "num_threads": "--threads"}
+ADD_BERRY_METAVARS = {"board": "SPEC|FILE.yaml", "top": "PHOTO:U,V|X,Y,Z", "tip": "PHOTO:U,V|X,Y,Z",
+                      "keep_work": "DIR"}
+
+
+def _add_berry_fields() -> list[str]:
+    from photogrammetry.options import AddBerryOptions
+    from straw3d.config_file import settings_of
+
+    return settings_of(AddBerryOptions)
 
 
 def _size(text: str) -> tuple[int, int]:
@@ -71,53 +85,9 @@ def register(subparsers) -> None:
     a.add_argument("photos", help="folder of photos of one berry (optional masks/ sub-folder overrides masks)")
     a.add_argument("--id", required=True, help="berry id, [a-z0-9_-]+")
     a.add_argument("--out", required=True, help="berries folder; the asset goes to OUT/ID/")
-    a.add_argument("--background", default="auto", choices=["auto", "white", "black", "scene"],
-                   help="white|black: a plain sheet (masks from a backdrop fitted to the border); scene: a table, "
-                        "a room or a turntable in view (structure from motion on the whole photos, then each mask "
-                        "seeded from the sparse points on the berry and cut by GrabCut); auto (default): a sheet "
-                        "when the photos' borders are plain, else scene; with --board always a sheet (the board "
-                        "reaches the border), pass scene for a board on a table")
-    a.add_argument("--scale", default=None,
-                   help="metric scale: camera_distance=M (default 0.30), berry_length=M (top-tip, callipers), "
-                        "or factor=F (metres per SfM unit)")
-    a.add_argument("--board", default=None, metavar="SPEC|FILE.yaml",
-                   help="a ChArUco calibration board lies on the turntable under the fruit and turns with it: "
-                        "squares=COLSxROWS,square=MM,marker=MM,dict=NAME (e.g. squares=12x12,square=15,marker=11,"
-                        "dict=DICT_4X4_100) or a YAML file with those keys. Each photo's pose comes from the board "
-                        "and the metric scale from its square size (instead of --scale); photos SfM misses are "
-                        "placed from the board; the board is kept out of the masks")
-    a.add_argument("--top", default=None, metavar="PHOTO:U,V|X,Y,Z",
-                   help="the stem attachment, when the calyx cannot be found: a pixel of one photo "
-                        "(photo_012.jpg:812,455, x right, y down) or a point in the coordinates of the mesh a "
-                        "--keep-work folder keeps (DIR/recon/recon.obj)")
-    a.add_argument("--tip", default=None, metavar="PHOTO:U,V|X,Y,Z",
-                   help="the fruit's tip, same forms as --top (default: the extreme point away from the top)")
-    a.add_argument("--calyx", default="auto", choices=["auto", "none"],
-                   help="auto: find the calyx (green leaves) in the texture; none: the object has none (needs --top)")
-    a.add_argument("--max-size-cm", type=float, default=None,
-                   help="accept objects up to this size (default: a berry's 12 cm), e.g. for a test object")
-    a.add_argument("--focal-px", type=float, default=None,
-                   help="starting focal length in pixels, instead of EXIF (without EXIF: 1.2 x the larger side); "
-                        "refined by bundle adjustment unless --intrinsics fixed")
-    a.add_argument("--intrinsics", default="auto", choices=["auto", "fixed", "refine"],
-                   help="focal length: auto (EXIF held fixed, otherwise refined by bundle adjustment), fixed, refine")
-    a.add_argument("--seed", type=int, default=0)
-    a.add_argument("--threads", type=int, default=-1,
-                   help="CPU threads for SfM (-1: all; 1 gives the same model on every run)")
-    a.add_argument("--resolution", type=int, default=128, help="visual hull voxels along the longest side")
-    a.add_argument("--no-refine", action="store_true", help="skip the photo-consistency refinement")
-    a.add_argument("--dense", default="auto", choices=["auto", "hull", "colmap"],
-                   help="dense surface method (auto: COLMAP patch-match when pycolmap has CUDA, else hull)")
-    a.add_argument("--faces", type=int, default=20000, help="faces after decimation")
-    a.add_argument("--texture-size", type=int, default=1024)
-    a.add_argument("--cultivar", default="unknown")
-    a.add_argument("--ripeness", default="unknown", choices=["ripe", "unripe", "unknown"])
-    a.add_argument("--licence", default="")
-    a.add_argument("--attribution", default="")
-    a.add_argument("--overwrite", action="store_true")
-    a.add_argument("--keep-work", default=None, metavar="DIR",
-                   help="work in DIR and keep it (masks, SfM model, recon/ mesh), also on failure; a rerun with "
-                        "the same DIR reuses every step whose inputs did not change")
+    from photogrammetry.options import AddBerryOptions
+
+    add_options(a, AddBerryOptions, flags=ADD_BERRY_FLAGS, metavars=ADD_BERRY_METAVARS)
     a.set_defaults(func=_add_berry)
 
 
@@ -140,13 +110,7 @@ def _capture(args) -> int:
 def _add_berry(args) -> int:
     from photogrammetry.add_berry import AddBerryOptions, add_berry
 
-    opt = AddBerryOptions(background=args.background, scale=args.scale, seed=args.seed, resolution=args.resolution,
-                          refine=not args.no_refine, dense_method=args.dense, target_faces=args.faces,
-                          texture_size=args.texture_size, cultivar=args.cultivar, ripeness=args.ripeness,
-                          licence=args.licence, attribution=args.attribution, overwrite=args.overwrite,
-                          keep_work=args.keep_work, top=args.top, tip=args.tip, calyx=args.calyx,
-                          max_size_cm=args.max_size_cm, focal_px=args.focal_px, intrinsics=args.intrinsics,
-                          num_threads=args.threads, board=args.board)
+    opt = options_from_args(AddBerryOptions, args, _add_berry_fields())
     qa = add_berry(args.photos, args.id, args.out, opt)
     print(f"berry {args.id}: {qa['registered']}/{qa['photos']} photos registered, "
           f"{qa['mean_reprojection_error_px']:.2f} px; focal length {qa['focal_px']:.0f} px ({qa['focal_source']}); "

@@ -1,0 +1,79 @@
+"""The photogrammetry stage's settings, each declared once: type, default, range or choices, help.
+
+``AddBerryOptions`` is what ``straw3d add-berry`` takes (its flags are built from these fields by
+``straw3d.commands.options_cli``) and what a build's ``reconstruct:`` mapping sets; the stage's
+functions read their limits from the constants here instead of writing them again. Light to
+import: no cv2, trimesh, pycolmap or bpy.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from photogrammetry.sfm import SfmOptions
+from straw3d.berries.asset import RIPENESS
+from straw3d.config_file import choice, flag, rng, section, text
+from straw3d.seeds import SEED_RANGE
+
+# What add-berry takes: "scene" segments from the SfM sparse points (photogrammetry/scene_masks.py).
+ADD_BERRY_BACKGROUNDS = ("auto", "white", "black", "scene")
+INTRINSICS = ("auto", "fixed", "refine")
+CALYX = ("auto", "none")
+DENSE_METHODS = ("auto", "hull", "colmap")  # photogrammetry.dense_surface
+# Visual hull voxels along the longest side: dense_surface carves a 512^3 grid at most (memory:
+# a float per voxel per view), and under 16 the hull has no shape left.
+RESOLUTION_RANGE = (16, 512)
+TEXTURE_SIZE_RANGE = (64, 8192)  # texture_bake's atlas, px a side
+
+
+@dataclass
+class AddBerryOptions:
+    """add_berry's options (the ``straw3d add-berry`` flags, a build's ``reconstruct:`` mapping),
+    checked by straw3d.config_file.validate before a photo is opened."""
+
+    background: str = choice(ADD_BERRY_BACKGROUNDS, "auto", help=(
+        "white|black: a plain sheet (masks from a backdrop fitted to the border); scene: a table, a room or a "
+        "turntable in view (structure from motion on the whole photos, then each mask seeded from the sparse points "
+        "on the berry and cut by GrabCut); auto (default): a sheet when the photos' borders are plain, else scene; "
+        "with --board always a sheet (the board reaches the border), pass scene for a board on a table"))
+    scale: str | None = text(None, optional=True, help=(  # photogrammetry.scale.parse_scale
+        "metric scale: camera_distance=M (default 0.30), berry_length=M (top-tip, callipers), or factor=F (metres "
+        "per SfM unit)"))
+    seed: int = rng(*SEED_RANGE, 0, integer=True, help="seed of SfM's random choices (recorded in berry.yaml)")
+    resolution: int = rng(*RESOLUTION_RANGE, 128, integer=True, help="visual hull voxels along the longest side")
+    refine: bool = flag(True, help="the photo-consistency refinement of the hull (--no-refine skips it)")
+    dense_method: str = choice(DENSE_METHODS, "auto", help=(
+        "dense surface method (auto: COLMAP patch-match when pycolmap has CUDA, else hull)"))
+    target_faces: int = rng(100, 10**7, 20000, integer=True, help="faces after decimation")
+    texture_size: int = rng(*TEXTURE_SIZE_RANGE, 1024, integer=True, help="texture atlas size, px a side")
+    num_threads: int = rng(-1, 4096, -1, integer=True, help=(
+        "CPU threads for SfM (-1: all; 1 gives the same model on every run)"))
+    cultivar: str = text("unknown", help="cultivar, recorded in berry.yaml")
+    ripeness: str = choice(RIPENESS, "unknown", help="ripeness, recorded in berry.yaml")
+    licence: str = text("", help="licence of the photos and the asset, recorded in berry.yaml")
+    attribution: str = text("", help="attribution, recorded in berry.yaml")
+    overwrite: bool = flag(False, help="replace an asset of the same id")
+    keep_work: str | None = text(None, optional=True, what="a folder path", help=(
+        "work in DIR and keep it (masks, SfM model, recon/ mesh), also on failure; a rerun with the same DIR reuses "
+        "every step whose inputs did not change"))
+    # photogrammetry.keypoint_hints
+    top: str | None = text(None, optional=True, help=(
+        "the stem attachment, when the calyx cannot be found: a pixel of one photo (photo_012.jpg:812,455, x right, "
+        "y down) or a point in the coordinates of the mesh a --keep-work folder keeps (DIR/recon/recon.obj)"))
+    tip: str | None = text(None, optional=True, help=(
+        "the fruit's tip, same forms as --top (default: the extreme point away from the top)"))
+    calyx: str = choice(CALYX, "auto", help=(
+        "auto: find the calyx (green leaves) in the texture; none: the object has none (needs --top)"))
+    max_size_cm: float | None = rng(0.5, 500.0, None, lo_open=True, optional=True, help=(
+        "accept objects up to this size (default: a berry's 12 cm), e.g. for a test object"))
+    focal_px: float | None = rng(0.0, 1e6, None, lo_open=True, optional=True, help=(
+        "starting focal length in pixels, instead of EXIF (without EXIF: 1.2 x the larger side); refined by bundle "
+        "adjustment unless --intrinsics fixed"))
+    intrinsics: str = choice(INTRINSICS, "auto", help=(
+        "focal length: auto (EXIF held fixed, otherwise refined by bundle adjustment), fixed, refine"))
+    board: str | None = text(None, optional=True, help=(  # photogrammetry.board.parse_board
+        "a ChArUco calibration board lies on the turntable under the fruit and turns with it: "
+        "squares=COLSxROWS,square=MM,marker=MM,dict=NAME (e.g. squares=12x12,square=15,marker=11,dict=DICT_4X4_100) "
+        "or a YAML file with those keys. Each photo's pose comes from the board and the metric scale from its square "
+        "size (instead of --scale); photos SfM misses are placed from the board; the board is kept out of the masks"))
+    sfm: SfmOptions = section(SfmOptions)  # photogrammetry.sfm.SfmOptions: each field declares its check

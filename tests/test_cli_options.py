@@ -1,0 +1,105 @@
+"""Flags built from the settings' declarations (issue 24): a flag cannot drift from its setting.
+
+``straw3d add-berry``'s flags are ``photogrammetry.options.AddBerryOptions``' fields through
+``straw3d.commands.options_cli.add_options``; each numeric setting's declared range is the one
+enforced, at both ends, before any photo is read. Mutant rejected: ``add_options`` leaving out a
+number's default (argparse's None then differs from the declaration).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+
+import pytest
+
+from photogrammetry.options import AddBerryOptions
+from straw3d.cli import build_parser
+from straw3d.commands.options_cli import help_text
+from straw3d.config_file import check_of, default_of, settings_of, validate
+from straw3d.errors import InputError
+
+COMMAND_ONLY = {"help", "photos", "id", "out"}  # add-berry's own arguments: not settings of a berry
+
+
+def _subparser(name: str) -> argparse.ArgumentParser:
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return sub.choices[name]
+
+
+def test_add_berry_flags_are_the_declared_settings():
+    actions = {a.dest: a for a in _subparser("add-berry")._actions}
+    settings = set(settings_of(AddBerryOptions))
+    assert set(actions) - COMMAND_ONLY == settings  # every setting has a flag, every flag is a setting
+    for name in settings:
+        a, c, default = actions[name], check_of(AddBerryOptions, name), default_of(AddBerryOptions, name)
+        assert c.help, f"AddBerryOptions.{name} declares no help"
+        assert a.help == help_text(c, default), name
+        if c.kind == "flag":
+            assert a.default is default and a.const is (not default), name  # store_true / store_false
+            assert a.option_strings == [f"--{'no-' if default else ''}{name.replace('_', '-')}"], name
+        else:
+            assert a.default == default, name
+        if c.kind == "choice":
+            assert list(a.choices) == list(c.options), name
+        if c.kind == "number":
+            assert a.type is (int if c.integer else float), name
+
+
+def test_parsed_flags_give_the_declared_defaults():
+    from straw3d.commands.photogrammetry import _add_berry_fields
+    from straw3d.commands.options_cli import options_from_args
+
+    args = build_parser().parse_args(["add-berry", "photos", "--id", "b", "--out", "berries"])
+    assert options_from_args(AddBerryOptions, args, _add_berry_fields()) == AddBerryOptions()
+    args = build_parser().parse_args(["add-berry", "photos", "--id", "b", "--out", "berries", "--no-refine",
+                                      "--dense", "hull", "--faces", "5000", "--resolution", "512"])
+    opt = options_from_args(AddBerryOptions, args, _add_berry_fields())
+    assert (opt.refine, opt.dense_method, opt.target_faces, opt.resolution) == (False, "hull", 5000, 512)
+
+
+def _numbers(cls, prefix=""):
+    """(dotted name, holder class, field) of every numeric setting of ``cls`` and its sections."""
+    for f in dataclasses.fields(cls):
+        if f.name in settings_of(cls) and check_of(cls, f.name).kind == "number":
+            yield prefix + f.name, cls, f.name
+        elif dataclasses.is_dataclass(f.type if isinstance(f.type, type) else None) or (
+                f.default_factory is not dataclasses.MISSING and dataclasses.is_dataclass(f.default_factory)):
+            yield from _numbers(f.default_factory, prefix + f.name + ".")
+
+
+def _with(opt, dotted: str, value):
+    head, _, rest = dotted.partition(".")
+    if not rest:
+        return dataclasses.replace(opt, **{head: value})
+    return dataclasses.replace(opt, **{head: _with(getattr(opt, head), rest, value)})
+
+
+def test_every_numeric_setting_is_checked_at_both_ends():
+    """Both ends of every declared range (AddBerryOptions and its sfm section), as validate sees
+    them: the end accepted (unless open), one step beyond it refused."""
+    names = list(_numbers(AddBerryOptions))
+    assert {"resolution", "texture_size", "sfm.max_num_features"} <= {n for n, _, _ in names}
+    for dotted, cls, name in names:
+        c = check_of(cls, name)
+        step = 1 if c.integer else 1e-6 * max(1.0, abs(c.hi) if abs(c.hi) != float("inf") else 1.0)
+        for end, beyond, is_open in ((c.lo, c.lo - step, c.lo_open), (c.hi, c.hi + step, False)):
+            if abs(end) == float("inf"):
+                continue
+            end_value = int(end) if c.integer else float(end)
+            if not is_open:
+                validate(_with(AddBerryOptions(), dotted, end_value))
+            with pytest.raises(InputError, match=dotted.split(".")[-1]):
+                validate(_with(AddBerryOptions(), dotted, int(beyond) if c.integer else float(beyond)))
+
+
+@pytest.mark.parametrize("setting, flag, value", [("resolution", "--resolution", 513), ("resolution", "--resolution", 15),
+                                                  ("texture_size", "--texture-size", 8193)])
+def test_out_of_range_is_refused_before_a_photo_is_read(tmp_path, setting, flag, value):
+    """The ranges the dense surface (16..512 voxels) and the texture baker (64..8192 px) enforce are
+    the declared ones (add-berry accepted 8..4096 and 64..32768 and failed after SfM)."""
+    from photogrammetry.add_berry import add_berry
+
+    with pytest.raises(InputError, match=rf"options: {flag}: {value} is out of range"):
+        add_berry(tmp_path / "no-photos-here", "b1", tmp_path / "berries", AddBerryOptions(**{setting: value}))
