@@ -32,12 +32,12 @@ TEMPLE_TOP = "templeSR0001.png:180,270"
 
 
 def _rig(args, out: Path) -> dict:
-    from photogrammetry.add_berry import AddBerryOptions, add_berry
+    from photogrammetry.photos_to_berry import AddBerryOptions, add_berry
 
     figures = {}
     photos = Path(args.rig_photos) if args.rig_photos else out / "rig80"
     if not args.rig_photos:
-        from photogrammetry.capture import capture
+        from photogrammetry.rig_capture import capture
         from photogrammetry.rig import default_plan
 
         t = time.perf_counter()
@@ -68,7 +68,7 @@ def _rig(args, out: Path) -> dict:
 def _temple(args, out: Path) -> dict:
     import numpy as np
 
-    from photogrammetry.add_berry import AddBerryOptions, add_berry
+    from photogrammetry.photos_to_berry import AddBerryOptions, add_berry
     from photogrammetry.align import compare_cameras
     from photogrammetry.cameras import load_cameras_json, load_middlebury
 

@@ -37,7 +37,7 @@ sys.path[:0] = [str(REPO), str(REPO / "benchmarks")]
 from runfile import RunFile  # noqa: E402
 
 from photogrammetry import scene_masks  # noqa: E402
-from photogrammetry.capture import capture, load_true_silhouettes  # noqa: E402
+from photogrammetry.rig_capture import capture, load_true_silhouettes  # noqa: E402
 from photogrammetry.masks import classify_background, compute_masks  # noqa: E402
 from photogrammetry.photos import check_photos  # noqa: E402
 from photogrammetry.rig import default_plan  # noqa: E402
@@ -113,7 +113,7 @@ def run_kind(photos_dir: Path, work: Path, truth: dict | None, threads: int, sce
 
 
 def run_add_berry(photos_dir: Path, work: Path, threads: int) -> dict:
-    from photogrammetry.add_berry import AddBerryOptions, add_berry
+    from photogrammetry.photos_to_berry import AddBerryOptions, add_berry
 
     t = time.perf_counter()
     try:

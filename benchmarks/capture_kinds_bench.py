@@ -41,7 +41,7 @@ KINDS = {  # mesh, camera distance, board
 
 def _capture(kind: str, views: int, out: Path) -> Path:
     from photogrammetry.board import parse_board
-    from photogrammetry.capture import capture
+    from photogrammetry.rig_capture import capture
     from photogrammetry.rig import default_plan
 
     mesh, dist, board = KINDS[kind]
@@ -65,7 +65,7 @@ def _top_pixel(photos: Path) -> str:
 
 
 def _rig(kind: str, photos: Path, args, out: Path) -> dict:
-    from photogrammetry.add_berry import AddBerryOptions, add_berry
+    from photogrammetry.photos_to_berry import AddBerryOptions, add_berry
 
     _, dist, board = KINDS[kind]
     extra = {"board": board} if board else {"scale": f"camera_distance={dist}"}

@@ -112,7 +112,7 @@ def main(argv=None) -> int:
     run = RunFile("intrinsics", threads=1, parameters=vars(args))
     rig = Path(args.rig_photos) if args.rig_photos else out / "rig30"
     if not args.rig_photos and not (rig / "ground_truth").is_dir():
-        from photogrammetry.capture import capture
+        from photogrammetry.rig_capture import capture
         from photogrammetry.rig import default_plan
 
         capture(REPO / "samples" / "ycb_012_strawberry" / "textured.obj", rig,

@@ -46,7 +46,7 @@ def main(argv=None) -> int:
     import logging
 
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s: %(message)s", datefmt="%H:%M:%S")
-    from photogrammetry.add_berry import AddBerryOptions, add_berry
+    from photogrammetry.photos_to_berry import AddBerryOptions, add_berry
 
     out = Path(args.out)
     figures = {"date_utc": time.strftime("%Y-%m-%d %H:%M", time.gmtime()), "cpus": os.cpu_count(),
@@ -54,7 +54,7 @@ def main(argv=None) -> int:
     if args.photos:
         photos = Path(args.photos)
     else:
-        from photogrammetry.capture import capture
+        from photogrammetry.rig_capture import capture
         from photogrammetry.rig import default_plan
 
         w, h = (int(x) for x in args.size.lower().split("x"))

@@ -28,7 +28,7 @@ from runfile import RunFile, interleaved  # noqa: E402
 
 from photogrammetry.align import compare_cameras  # noqa: E402
 from photogrammetry.cameras import load_cameras_json, load_middlebury  # noqa: E402
-from photogrammetry.capture import capture  # noqa: E402
+from photogrammetry.rig_capture import capture  # noqa: E402
 from photogrammetry.masks import compute_masks  # noqa: E402
 from photogrammetry.photos import check_photos  # noqa: E402
 from photogrammetry.rig import default_plan  # noqa: E402

@@ -135,7 +135,7 @@ def _errors(rows: list[dict], field: str) -> dict[str, float | None]:
 
 def seed_figures(res: dict, n_boot: int, boot_seed: int) -> dict:
     """Per comparison: per-crop errors (by key) and the bootstrap median of each metric."""
-    from straw3d.train.transfer import bootstrap_median
+    from straw3d.train.synthetic_to_real import bootstrap_median
 
     groups = _group_rows(res)
     out = {}
@@ -156,7 +156,7 @@ def seed_figures(res: dict, n_boot: int, boot_seed: int) -> dict:
 
 def pooled_figures(per_seed: list[dict], n_boot: int, boot_seed: int) -> dict:
     """Each comparison over all seeds: a crop's errors under every seed resampled together."""
-    from straw3d.train.transfer import bootstrap_median
+    from straw3d.train.synthetic_to_real import bootstrap_median
 
     out = {}
     for name in ROW_NAMES:
@@ -354,7 +354,7 @@ def main(argv=None) -> int:
     from straw3d.dataset.sample import parse_key
     from straw3d.dataset.splits import dataset_keys, fold_members
     from straw3d.errors import Straw3DError
-    from straw3d.train.transfer import evaluate_transfer
+    from straw3d.train.synthetic_to_real import evaluate_transfer
     from straw3d.train.trainer import train
 
     if args.threads:

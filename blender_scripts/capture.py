@@ -1,7 +1,7 @@
 """Render a virtual turntable capture session: RGBA PNGs of a berry on two picks, one per camera.
 
 Run as ``python -m blender_scripts.capture JOB.json RESULT.json`` (through
-``straw3d.processes.run_blender_script``); ``photogrammetry.capture`` writes the job and turns
+``straw3d.processes.run_blender_script``); ``photogrammetry.rig_capture`` writes the job and turns
 the PNGs into photos (background, sensor noise, JPEG, EXIF). Everything geometric (cameras, picks,
 sun directions) is decided there in numpy; this script only builds and renders the scene.
 
@@ -9,7 +9,7 @@ Job: a ``straw3d.blender_jobs.CaptureJob``: the mesh (``vertices``, ``faces``, `
 ``texture`` png), the picks, per photo its camera (a ``PinholeCamera`` named for the photo) and
 sun direction, samples, sun and sky; ``props`` (``[{"name", "vertices", "faces", "uv", "texture",
 "roughness"}]``): textured flat objects (the calibration board) fixed to the berry's frame; optional
-``scene`` (``photogrammetry.capture.plan_scene``): a textured table, a turntable disc, boxes and a
+``scene`` (``photogrammetry.rig_capture.plan_scene``): a textured table, a turntable disc, boxes and a
 backdrop wall around the berry, rendered opaque instead of on a transparent film and denoised
 (OpenImageDenoise): at 10 samples the light bounced off the boxes and the wall is grain, and
 SIFT spends its features on grain.
@@ -60,7 +60,7 @@ def _material(name: str, spec: dict):
 
 
 def build_scene(spec: dict) -> None:
-    """The table, turntable, boxes and backdrop of ``photogrammetry.capture.plan_scene``."""
+    """The table, turntable, boxes and backdrop of ``photogrammetry.rig_capture.plan_scene``."""
     t = spec["table"]
     bpy.ops.mesh.primitive_plane_add(size=float(t["size"]), location=(float(t["centre"][0]), float(t["centre"][1]),
                                                                       float(t["z"])))

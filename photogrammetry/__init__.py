@@ -2,9 +2,9 @@
 
 from straw3d import public_api
 
-__all__ = public_api(__name__, {
-    "add_berry": "photogrammetry.add_berry",  # photos -> berries/<id>/ (reconstruct, scale, assemble)
-    "AddBerryOptions": "photogrammetry.add_berry",
+__all__ = public_api(globals(), {
+    "add_berry": "photogrammetry.photos_to_berry",  # photos -> berries/<id>/ (reconstruct, scale, assemble)
+    "AddBerryOptions": "photogrammetry.options",
     "SfmOptions": "photogrammetry.sfm",
-    "capture": "photogrammetry.capture",  # a mesh -> photos with exact ground truth (Blender)
+    "capture": "photogrammetry.rig_capture",  # a mesh -> photos with exact ground truth (Blender)
 })

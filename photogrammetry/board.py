@@ -35,7 +35,7 @@ MIN_BOARD_PHOTOS = 5
 
 @dataclass(frozen=True)
 class BoardSpec:
-    # The rig's board (photogrammetry.capture): 18 cm square, 72 markers.
+    # The rig's board (photogrammetry.rig_capture): 18 cm square, 72 markers.
     squares_x: int = 12
     squares_y: int = 12
     square_m: float = 0.015

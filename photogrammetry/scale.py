@@ -80,8 +80,3 @@ def scale_cameras(cams: list[Camera], factor: float, origin=None) -> list[Camera
         C = (c.centre - o) * factor
         out.append(Camera(K=c.K, R=c.R, t=-c.R @ C, width=c.width, height=c.height, name=c.name))
     return out
-
-
-def scale_points(points: np.ndarray, factor: float, origin=None) -> np.ndarray:
-    o = np.zeros(3) if origin is None else np.asarray(origin, float)
-    return (np.asarray(points, float) - o) * factor

@@ -220,7 +220,7 @@ def agree_across_views(masks: dict, cams: list[Camera], cluster: ObjectCluster,
     cluster's sphere, projected back into each photo and grown by ``slack_px``. A background patch
     that GrabCut took in beside the berry in one photo lies outside the other photos' masks, so
     the hull does not hold it. Returns the masks and a report (median and largest cut, applied)."""
-    from photogrammetry.capture import true_silhouette
+    from photogrammetry.rig_capture import true_silhouette
     from photogrammetry.dense_surface import auto_outlier_views
     from photogrammetry.visual_hull import visual_hull
 

@@ -12,33 +12,29 @@ __version__ = "0.1.0"
 REPO_ROOT = Path(__file__).resolve().parents[1]
 
 
-
-def public_api(package: str, exports: dict[str, str]) -> list[str]:
-    """Make ``exports`` (public name -> the module defining it) attributes of the stage
-    ``package``, each imported on first use; returns the names, for ``__all__``.
+def public_api(namespace: dict, exports: dict[str, str]) -> list[str]:
+    """Give the stage package whose globals are ``namespace`` a PEP 562 ``__getattr__`` that
+    imports each name of ``exports`` (public name -> the module defining it) on first use; returns
+    the names, for ``__all__``.
 
     Lazily, because importing any module of a stage imports its package first: an eager
-    re-export would load torch or pycolmap wherever one small module of the stage is needed.
-    Where a name is also a submodule's (``photogrammetry.add_berry``, the function, lives in
-    ``photogrammetry/add_berry.py``), importing that submodule would otherwise rebind the name to
-    the module; the package keeps it for the function. The submodule stays importable as
-    ``from photogrammetry.add_berry import AddBerryOptions`` (``import photogrammetry.add_berry
-    as m`` would give the function: Python looks the name up on the package first).
+    re-export would load torch or pycolmap wherever one small module of the stage is needed. No
+    public name is also a submodule's (``tests/test_public_api.py`` walks them): importing that
+    submodule would bind the package attribute to the module.
     """
     import importlib
-    import sys
-    import types
 
-    class Stage(types.ModuleType):
-        def __getattr__(self, name: str):
-            if name not in exports:
-                raise AttributeError(f"module {package!r} has no attribute {name!r}")
-            return getattr(importlib.import_module(exports[name]), name)
+    package = namespace["__name__"]
 
-        def __setattr__(self, name: str, value) -> None:
-            if name in exports and isinstance(value, types.ModuleType):
-                return  # the import system announcing the submodule of the same name
-            super().__setattr__(name, value)
+    def __getattr__(name: str):
+        if name not in exports:
+            raise AttributeError(f"module {package!r} has no attribute {name!r}")
+        value = getattr(importlib.import_module(exports[name]), name)
+        namespace[name] = value  # later look-ups find it without this function
+        return value
 
-    sys.modules[package].__class__ = Stage
+    def __dir__() -> list[str]:
+        return sorted(set(namespace) | set(exports))
+
+    namespace["__getattr__"], namespace["__dir__"] = __getattr__, __dir__
     return list(exports)

@@ -2,7 +2,7 @@
 
 Two workers start Blender: the render stage's (:class:`RenderJob`, written by
 ``straw3d.render.views.render_views``, read by ``blender_scripts/render_views.py``) and the virtual
-capture's (:class:`CaptureJob`, ``photogrammetry.capture`` -> ``blender_scripts/capture.py``).
+capture's (:class:`CaptureJob`, ``photogrammetry.rig_capture`` -> ``blender_scripts/capture.py``).
 Each side goes through these classes: the writer builds the job object and sends ``to_dict()``
 (JSON types only), the worker reads it back with ``from_dict()``. Every camera is a
 :class:`straw3d.geometry.camera.PinholeCamera` (OpenCV, docs/conventions.md), turned into Blender's
@@ -121,7 +121,7 @@ class CaptureView(_Schema):
 
 @dataclass(frozen=True)
 class CaptureJob(_Schema):
-    """A capture session (``blender_scripts/capture.py``); geometry decided in ``photogrammetry.capture``."""
+    """A capture session (``blender_scripts/capture.py``); geometry decided in ``photogrammetry.rig_capture``."""
 
     mesh: dict  # vertices, faces, uv (.npy paths), texture (png)
     picks: list  # {"start", "end", "radius"}, world metres
@@ -132,7 +132,7 @@ class CaptureJob(_Schema):
     sun: dict
     sky: dict
     device: str
-    scene: dict | None = None  # photogrammetry.capture.plan_scene
+    scene: dict | None = None  # photogrammetry.rig_capture.plan_scene
     props: list = field(default_factory=list)  # textured flat objects (the calibration board)
     material: dict = field(default_factory=dict)  # the berry's roughness/specular (worker defaults)
     pick_rgb: list = field(default_factory=lambda: [0.72, 0.58, 0.40])

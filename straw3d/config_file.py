@@ -294,24 +294,46 @@ def read_config_file(path, expected: str, empty_ok: bool = False) -> dict:
     return doc
 
 
+def parse_set(item, option: str = "--set", dotted: bool = True,
+              example: str = "render.lighting.randomise=false") -> tuple[list[str], object]:
+    """One ``KEY=VALUE`` of a ``--set`` option: ``(KEY's dotted parts, VALUE)``, VALUE read as YAML
+    (``false``, ``12``, ``[0, 90]``, ``{num: 5}``, ``null``; ``None`` also reads as null, and a number
+    YAML 1.1 leaves a string, ``1e-3``, as the number). ``dotted`` false: KEY is one name. The one
+    reader of every command's ``--set``; what the value may be is checked where it is read."""
+    import json
+
+    key, sep, value = str(item).partition("=")
+    parts = key.strip().split(".") if dotted else [key.strip()]
+    if not sep or not all(parts):
+        raise InputError(None, f"expected {'SECTION.KEY' if dotted else 'KEY'}=VALUE, got {item!r} (e.g. {option} "
+                               f"{example})", field=option)
+    if value.strip() == "None":
+        return parts, None
+    try:
+        parsed = yaml.safe_load(value) if value.strip() else None
+    except yaml.YAMLError as e:
+        raise InputError(None, f"{key}: {value!r} is not a YAML value ({e.problem})", field=option) from None
+    if isinstance(parsed, str):
+        try:
+            number = json.loads(value)
+        except json.JSONDecodeError:
+            number = None
+        if _is_number(number):
+            parsed = number
+    return parts, parsed
+
+
 def apply_sets(doc: dict, items, option: str = "--set") -> dict:
     """A copy of the config mapping ``doc`` with each ``KEY=VALUE`` of ``items`` set, ``KEY`` dotted
-    through the sections (``render.lighting.randomise=false``), ``VALUE`` read as YAML (``false``,
-    ``12``, ``[0, 90]``, ``{num: 5}``, ``null``). Nothing is checked here beyond the syntax: the
-    result is read like the file itself, so an unknown key or a bad value is refused by name."""
+    through the sections (``render.lighting.randomise=false``), ``VALUE`` read by :func:`parse_set`.
+    Nothing is checked here beyond the syntax: the result is read like the file itself, so an
+    unknown key or a bad value is refused by name."""
     import copy
 
     out = copy.deepcopy(doc)
     for item in items or ():
-        key, sep, value = str(item).partition("=")
-        parts = key.strip().split(".")
-        if not sep or not all(parts):
-            raise InputError(None, f"expected SECTION.KEY=VALUE, got {item!r} (e.g. {option} "
-                                   f"render.lighting.randomise=false)", field=option)
-        try:
-            parsed = yaml.safe_load(value) if value.strip() else None
-        except yaml.YAMLError as e:
-            raise InputError(None, f"{key}: {value!r} is not a YAML value ({e.problem})", field=option) from None
+        parts, parsed = parse_set(item, option)
+        key = ".".join(parts)
         node = out
         for i, part in enumerate(parts[:-1]):
             nxt = node.get(part)

@@ -99,7 +99,7 @@ def test_every_numeric_setting_is_checked_at_both_ends():
 def test_out_of_range_is_refused_before_a_photo_is_read(tmp_path, setting, flag, value):
     """The ranges the dense surface (16..512 voxels) and the texture baker (64..8192 px) enforce are
     the declared ones (add-berry accepted 8..4096 and 64..32768 and failed after SfM)."""
-    from photogrammetry.add_berry import add_berry
+    from photogrammetry.photos_to_berry import add_berry
 
     with pytest.raises(InputError, match=rf"options: {flag}: {value} is out of range"):
         add_berry(tmp_path / "no-photos-here", "b1", tmp_path / "berries", AddBerryOptions(**{setting: value}))

@@ -80,7 +80,7 @@ def test_train_set_and_add_berry_options_share_the_validator():
 
     with pytest.raises(InputError, match=r"--set optimizer: expected one of \('adam', 'rmsprop'\)"):
         preset_config("keypoints", "paper", {"optimizer": "sgd"})
-    add_berry = importlib.import_module("photogrammetry.add_berry")
+    add_berry = importlib.import_module("photogrammetry.photos_to_berry")
     with pytest.raises(InputError, match=r"field 'build.reconstruct.calyx': expected one of \('auto', 'none'\)"):
         load(add_berry.AddBerryOptions, {"calyx": "maybe"}, None, "build.reconstruct")
     with pytest.raises(InputError, match=r"field 'build.reconstruct.sfm.seeed': unknown setting"):
@@ -131,7 +131,7 @@ def test_every_setting_declares_its_check():
 
     from straw3d.config_file import _CHECK, _FIELDS, _GIVEN, _section_type
 
-    add_berry = importlib.import_module("photogrammetry.add_berry")
+    add_berry = importlib.import_module("photogrammetry.photos_to_berry")
     undeclared = []
 
     def walk(cls, prefix, holder_checks=()):
@@ -203,3 +203,21 @@ def test_set_options_change_the_config_as_the_file_would(tmp_path):
     with pytest.raises(InputError, match=r"render\.n_phi is 4, not a section"):
         apply_sets({"render": {"n_phi": 4}}, ["render.n_phi.x=1"])
     assert apply_sets({"a": {"b": 1}}, ["a.c=[1, 2]", "d.e=null"]) == {"a": {"b": 1, "c": [1, 2]}, "d": {"e": None}}
+
+
+def test_train_and_config_set_read_values_alike():
+    """One ``--set`` reader (config_file.parse_set) for train's flat keys and the config's dotted
+    ones: YAML values, ``None`` as null, and ``1e-3`` (a string to YAML 1.1) as the number train's
+    JSON reader used to give. Mutant rejected: the numeric fallback removed (``lr`` would be the
+    string "1e-3")."""
+    from straw3d.commands.train import _parse_set
+    from straw3d.config_file import parse_set
+
+    items = ["epochs=5", "lr=1e-3", "max_train_s=None", "aug_mirror=true", "milestones=[3, 6]", "preset=cpu-small"]
+    want = {"epochs": 5, "lr": 1e-3, "max_train_s": None, "aug_mirror": True, "milestones": [3, 6],
+            "preset": "cpu-small"}
+    assert _parse_set(items) == want
+    assert {".".join(k): v for k, v in map(parse_set, items)} == want  # the config's reader, same values
+    assert parse_set("render.sensor.noise=2.5e-2") == (["render", "sensor", "noise"], 0.025)
+    with pytest.raises(InputError, match=r"--set: expected KEY=VALUE, got 'epochs' \(e\.g\. --set epochs=5\)"):
+        _parse_set(["epochs"])

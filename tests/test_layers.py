@@ -6,7 +6,7 @@ executed, so the check costs nothing and sees imports inside functions too.
 Mutant rejected: ``from straw3d.render.config import RenderConfig`` added inside a function of
 straw3d/dataset/verify.py (dataset -> render, an upward import): the test names the file, the
 line and the two layers. And ``from straw3d.berries.asset import _keypoint`` added to
-photogrammetry/capture.py (a private name across modules, as capture.py once took
+photogrammetry/rig_capture.py (a private name across modules, as capture.py once took
 ``_obj_side_files``): the private-names check names it.
 """
 

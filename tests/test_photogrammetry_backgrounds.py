@@ -21,7 +21,7 @@ import pytest
 from fixtures.photogrammetry import MIDDLEBURY, YCB_MESH, assert_hints_exist
 
 from photogrammetry import scene_masks
-from photogrammetry.capture import composite_photo, load_true_silhouettes
+from photogrammetry.rig_capture import composite_photo, load_true_silhouettes
 from photogrammetry.masks import classify_background, compute_masks, read_rgb
 from photogrammetry.photos import check_photos
 from photogrammetry.sfm import SfmOptions, run_sfm
@@ -55,7 +55,7 @@ def _plan(seed: int):
 def _capture(tmp_path_factory, kind: str, seed: int):
     """The rig capture: copied from the bundled one (or ``STRAW3D_SCENE_CAPTURES=DIR/<kind>/``) when
     that was made with exactly this plan, background and sample count, else rendered here."""
-    from photogrammetry.capture import copy_mesh, capture
+    from photogrammetry.rig_capture import copy_mesh, capture
 
     out = tmp_path_factory.mktemp(kind) / "photos"
     plan = _plan(seed)
@@ -76,7 +76,7 @@ def _capture(tmp_path_factory, kind: str, seed: int):
 def test_bundled_capture_is_what_the_rig_renders(tmp_path, kind):
     """One photo of each bundled capture rendered again by the rig: the same picture (its sensor noise
     is drawn afresh, hence PSNR, not bytes) and the same true silhouette."""
-    from photogrammetry.capture import capture
+    from photogrammetry.rig_capture import capture
 
     name = "photo_000.jpg" if kind == "table" else "photo_010.jpg"
     out = tmp_path / "one"
@@ -293,7 +293,7 @@ def test_add_berry_on_the_table_finishes_within_the_chamfer_target(table_run, tm
     scene masks, the surface. Measured (benchmarks/results/runs/backgrounds-20261215T131702Z.json,
     the same capture and options): 24/24 registered, Chamfer 0.345 % of the length. Bound 0.6 %
     (the issue's target is 1 %)."""
-    from photogrammetry.add_berry import AddBerryOptions, add_berry
+    from photogrammetry.photos_to_berry import AddBerryOptions, add_berry
 
     photos_dir, *_ = table_run
     qa = add_berry(photos_dir, "ycb_table", tmp_path / "berries",

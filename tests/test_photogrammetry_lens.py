@@ -1,6 +1,6 @@
 """The virtual rig's lens (issue 21): OpenCV distortion on the rendered photos, exactly.
 
-``photogrammetry.rig`` holds the model (OpenCV's k1, k2, p1, p2) and ``photogrammetry.capture``
+``photogrammetry.rig`` holds the model (OpenCV's k1, k2, p1, p2) and ``photogrammetry.rig_capture``
 renders each view as a slightly larger pinhole image and resamples it so that photo pixel (u, v)
 shows the point whose distorted projection is (u, v). Checked here without Blender: the model
 against OpenCV's and COLMAP's own projections, the inverse against the model, and a synthetic
@@ -22,7 +22,7 @@ from fixtures.photogrammetry import (CAPTURE_ELEVATIONS, CLOSEUP_DISTANCE_M, CLO
 
 from photogrammetry import rig
 from photogrammetry.cameras import Camera
-from photogrammetry.capture import distort_render, true_silhouette
+from photogrammetry.rig_capture import distort_render, true_silhouette
 from straw3d.errors import InputError
 
 # The close-up rig's camera (20 mm on Four Thirds at 640x480: f = 740 px), where a berry fills the
@@ -100,7 +100,7 @@ DOT_TOL_PX = 0.025
 def test_the_distorted_photo_shows_each_point_where_the_lens_projects_it(lens):
     """A synthetic pinhole render (no Blender): Gaussian dots at the projections of 3-D points through
     the render camera the capture would use (:func:`photogrammetry.rig.render_camera`, larger than the
-    photo), put through the capture's resampling (:func:`photogrammetry.capture.distort_render`). Each
+    photo), put through the capture's resampling (:func:`photogrammetry.rig_capture.distort_render`). Each
     dot's centroid in the photo lies within ``DOT_TOL_PX`` of ``cv2.projectPoints`` of its point with
     the lens, and ~2-12 px from its pinhole projection. Mutants seen to fail: the maps built the
     wrong way round (initUndistortRectifyMap's direction: the photo undistorted instead of
@@ -203,7 +203,7 @@ def test_capture_records_the_lens_and_photographs_through_it(tmp_path):
     reads zeros), and the berry's outline in the photo is the true silhouette through the lens, not
     the pinhole one (measured 1 - IoU against the photo's mask: 0.0039 vs 0.0113). Mutants seen to
     fail: the capture not resampling the renders, silhouettes left pinhole."""
-    from photogrammetry.capture import capture, load_true_distortion, load_true_silhouettes
+    from photogrammetry.rig_capture import capture, load_true_distortion, load_true_silhouettes
     from photogrammetry.masks import segment
 
     plan = rig.default_plan(views=30, width=640, height=480, elevations_deg=CAPTURE_ELEVATIONS, seed=5,
@@ -348,7 +348,7 @@ def test_a_focal_length_the_photos_barely_fix_is_reported_and_warned_about():
     the remedies, naming options that exist."""
     from types import SimpleNamespace
 
-    from photogrammetry.add_berry import _intrinsics_report
+    from photogrammetry.photos_to_berry import _intrinsics_report
     from photogrammetry.intrinsics import WEAK_FOCAL_RISE_PCT, focal_determination, refine_focal
     from photogrammetry.sfm import cameras_from_reconstruction
 

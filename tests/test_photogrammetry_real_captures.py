@@ -27,7 +27,7 @@ import yaml
 from fixtures.photogrammetry import MIDDLEBURY, assert_hints_exist
 from PIL import Image
 
-from photogrammetry.add_berry import AddBerryOptions, add_berry
+from photogrammetry.photos_to_berry import AddBerryOptions, add_berry
 from photogrammetry.align import compare_cameras
 from photogrammetry.cameras import load_cameras_json, load_middlebury
 from photogrammetry.keypoint_hints import parse_hint

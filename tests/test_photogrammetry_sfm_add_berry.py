@@ -11,7 +11,7 @@ import pytest
 import yaml
 from PIL import Image
 
-from photogrammetry.add_berry import AddBerryOptions, add_berry
+from photogrammetry.photos_to_berry import AddBerryOptions, add_berry
 from photogrammetry.photos import check_photos
 from straw3d.berries.asset import load_berry
 from straw3d.cli import main as cli_main

@@ -22,7 +22,7 @@ import pytest
 import trimesh
 from fixtures.photogrammetry import ORANGE_BOARD, ORANGE_DISTANCE_M, assert_hints_exist
 
-from photogrammetry.add_berry import AddBerryOptions, add_berry
+from photogrammetry.photos_to_berry import AddBerryOptions, add_berry
 from photogrammetry.board import BoardSpec, parse_board
 from photogrammetry.cameras import load_cameras_json
 from straw3d.cli import main as cli_main

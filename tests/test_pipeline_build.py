@@ -2,7 +2,7 @@
 incremental reruns, failure isolation, kill -9 and resume, Ray equals local.
 
 Mutant rejected (tried once, reverted): the build trusting the record's hash without the shards'
-sha256 (``state.is_current(..., check_sha=False)`` in ``_plan_render``, or as its default): the
+sha256 (``state.is_current`` without its ``sha256_file`` comparison): the
 damaged-shard step of test_rerun_skips_and_only_new_or_changed_berries_render."""
 
 import json

@@ -23,7 +23,7 @@ from straw3d import __version__
 from straw3d.dataset.manifest import load_manifest
 from straw3d.dataset.shards import iter_records
 from straw3d.dataset.verify import verify_dataset
-from straw3d.pipeline import transfer
+from straw3d.pipeline import node_files
 from straw3d.pipeline.build import build_dataset
 from straw3d.pipeline.config import BuildConfig
 from straw3d.pipeline.executors import Job, LocalExecutor, run_jobs
@@ -97,7 +97,7 @@ def test_files_travel_with_the_job_and_progress_and_log_reach_the_driver_while_i
         jobs.append(Job(f"j{i}", "fixtures.pipeline:ship_job",
                         {"src": str(src), "out_dir": str(driver_dir / f"out{i}"), "release": str(shared / f"{where}-go{i}"),
                          "probe": str(probe)}, log_path=str(driver_dir / "logs" / f"j{i}.log"), timeout_s=200,
-                        paths={"src": transfer.IN, "out_dir": transfer.OUT}))
+                        paths={"src": node_files.IN, "out_dir": node_files.OUT}))
     seen = []
 
     def on_progress(job_id, done, total):
@@ -127,7 +127,7 @@ def test_files_travel_with_the_job_and_progress_and_log_reach_the_driver_while_i
             assert res.node["id"] in cluster.workers
             assert f"=== on node {res.node['id']}" in log
             assert res.transfer["sent_bytes"] > 0 and res.transfer["returned_bytes"] > 0
-            assert not list(out.glob(f"{transfer.INCOMING_PREFIX}*"))
+            assert not list(out.glob(f"{node_files.INCOMING_PREFIX}*"))
 
 
 # ---- whole builds -----------------------------------------------------------------------------

@@ -40,12 +40,31 @@ def _fresh_python(*lines: str) -> None:
     assert r.returncode == 0, r.stderr[-2000:]
 
 
-def test_a_name_shared_with_its_submodule_stays_the_function():
-    """``photogrammetry.add_berry`` is the function even after the submodule of that name loads."""
-    _fresh_python("from photogrammetry.add_berry import AddBerryOptions",
+STAGES = ("photogrammetry", "straw3d.render", "straw3d.train", "straw3d.dataset")
+
+
+def test_no_public_name_is_also_a_submodule():
+    """A public name that is also a submodule's would turn into the module once that submodule is
+    imported (the import system binds it on the package). Mutant rejected: a module
+    ``photogrammetry/capture.py`` beside the public ``capture`` (as before issue 24)."""
+    import importlib
+    import pkgutil
+
+    for stage in STAGES:
+        pkg = importlib.import_module(stage)
+        subs = {m.name for m in pkgutil.iter_modules(pkg.__path__)}
+        assert not subs & set(pkg.__all__), (stage, subs & set(pkg.__all__))
+        assert set(pkg.__all__) <= set(dir(pkg)), stage
+
+
+def test_a_public_name_stays_the_function_after_its_module_loads():
+    _fresh_python("import photogrammetry.photos_to_berry, photogrammetry.rig_capture",
                   "import photogrammetry",
-                  "from photogrammetry import add_berry",
-                  "assert callable(add_berry) and photogrammetry.add_berry is add_berry, add_berry")
+                  "from photogrammetry import add_berry, capture",
+                  "assert callable(add_berry) and photogrammetry.add_berry is add_berry, add_berry",
+                  "assert callable(capture) and capture.__module__ == 'photogrammetry.rig_capture', capture",
+                  "try:\n    photogrammetry.no_such_name\nexcept AttributeError as e:\n    assert 'no_such_name' in str(e)\n"
+                  "else:\n    raise AssertionError('no AttributeError')")
 
 
 def test_importing_a_stage_loads_nothing_heavy():

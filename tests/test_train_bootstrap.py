@@ -1,4 +1,4 @@
-"""straw3d.train.transfer.bootstrap_median: the intervals synthetic_to_real.py prints.
+"""straw3d.train.synthetic_to_real.bootstrap_median: the intervals synthetic_to_real.py prints.
 
 Mutants each check was seen to fail on (applied one at a time, then reverted):
 * the draws' values resampled one by one instead of by row (a crop's errors under several seeds
@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from straw3d.train.transfer import bootstrap_median
+from straw3d.train.synthetic_to_real import bootstrap_median
 
 
 def test_seeded_and_bracketing():

@@ -135,13 +135,6 @@ def _texture_name(asset) -> str:
     return next(p.name for p in obj_side_files(asset.mesh_path) if p.suffix.lower() in (".jpg", ".jpeg", ".png"))
 
 
-def lab_to_rgb(lab) -> list[float]:
-    """sRGB in [0, 1] of one CIELAB (D65) colour."""
-    from skimage.color import lab2rgb
-
-    return [round(float(x), 3) for x in lab2rgb(np.asarray(lab, np.float64)[None, None])[0, 0]]
-
-
 if __name__ == "__main__":  # python -m straw3d.berries.skin_stats BERRY_DIR: a scan's skin, as in the docs
     import json
     import sys

@@ -92,7 +92,7 @@ def register(subparsers) -> None:
 
 
 def _capture(args) -> int:
-    from photogrammetry.capture import capture
+    from photogrammetry.rig_capture import capture
     from photogrammetry.rig import default_plan
 
     plan = default_plan(views=args.views, width=args.size[0], height=args.size[1],
@@ -108,7 +108,7 @@ def _capture(args) -> int:
 
 
 def _add_berry(args) -> int:
-    from photogrammetry.add_berry import AddBerryOptions, add_berry
+    from photogrammetry.photos_to_berry import AddBerryOptions, add_berry
 
     opt = options_from_args(AddBerryOptions, args, _add_berry_fields())
     qa = add_berry(args.photos, args.id, args.out, opt)

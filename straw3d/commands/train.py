@@ -15,19 +15,14 @@ def _threads(args):
         torch.set_num_threads(int(args.threads))
 
 
-def _parse_set(items):
+def _parse_set(items) -> dict:
+    """``--set KEY=VALUE ...`` of train: flat keys, values read as every ``--set`` reads them."""
+    from straw3d.config_file import parse_set
+
     out = {}
     for item in items or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise InputError(None, f"expected KEY=VALUE, got {item!r} (e.g. --set epochs=5)", field="--set")
-        if value in ("None", "none", "null"):
-            out[key] = None  # e.g. max_train_s=None: no time limit
-            continue
-        try:
-            out[key] = json.loads(value)
-        except json.JSONDecodeError:
-            out[key] = value
+        (key,), value = parse_set(item, dotted=False, example="epochs=5")
+        out[key] = value
     return out
 
 
@@ -67,7 +62,7 @@ def cmd_evaluate(args) -> int:
     _threads(args)
     res = evaluate(args.data, args.runs, args.out, timing_repeats=args.timing_repeats, device=args.device,
                    held_out_only=args.held_out_only)
-    if res.get("mode") == "trained_on_tested_on":  # straw3d.train.transfer: another test set than the runs'
+    if res.get("mode") == "trained_on_tested_on":  # straw3d.train.synthetic_to_real: another test set than the runs'
         print(f"{args.out}/report.md: trained-on / tested-on table")
         for line in res["summary_lines"]:
             print(line)

@@ -3,7 +3,7 @@ PyTorch loader, and imported annotated photos (docs/dataset_format.md)."""
 
 from straw3d import public_api
 
-__all__ = public_api(__name__, {
+__all__ = public_api(globals(), {
     "load_manifest": "straw3d.dataset.manifest",
     "iter_samples": "straw3d.dataset.torch_data",  # the samples of a dataset folder, decoded
     "verify_dataset": "straw3d.dataset.verify",

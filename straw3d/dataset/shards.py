@@ -181,7 +181,3 @@ def iter_shard(path) -> Iterator[Sample]:
     """The samples of a shard, decoded (plain tarfile + PNG/JSON/npy; nothing is unpickled)."""
     for key, members in iter_records(path):
         yield decode_members(key, members, source=path)
-
-
-def read_shard(path) -> list[Sample]:
-    return list(iter_shard(path))

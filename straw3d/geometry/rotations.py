@@ -97,16 +97,6 @@ def direction_from_rotation(R: np.ndarray) -> np.ndarray:
     return np.asarray(R, dtype=float) @ V_NEUTRAL
 
 
-def angles_from_direction(v) -> tuple[np.ndarray, np.ndarray]:
-    """(phi, theta) in degrees of tip direction(s) v (need not be unit); phi = 0 where undefined."""
-    v = np.asarray(v, dtype=float)
-    v = v / np.linalg.norm(v, axis=-1, keepdims=True)
-    planar = np.hypot(v[..., 0], v[..., 1])
-    theta = np.rad2deg(np.arctan2(-v[..., 2], planar))  # asin(-vz), exact near +-90 deg
-    phi = np.where(planar > _GIMBAL_EPS, np.rad2deg(np.arctan2(v[..., 0], -v[..., 1])), 0.0)
-    return wrap_deg(phi), theta
-
-
 def phi_from_keypoints(top_uv, tip_uv) -> np.ndarray:
     """In-plane angle phi (degrees) of the image vector top -> tip.
 

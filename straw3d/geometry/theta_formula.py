@@ -73,12 +73,6 @@ def theta_numerical(dhat_top, dhat_tip, d_tt, params: ThetaParams = PAPER_PARAMS
     return np.clip(theta, 0.0, 90.0)
 
 
-def theta_from_distances(dist, params: ThetaParams = PAPER_PARAMS, variant: str = DEFAULT_VARIANT,
-                         image_size: int = REFERENCE_SIZE_PX) -> float:
-    """theta for one :class:`~straw3d.geometry.contour.ContourDistances`."""
-    return float(theta_numerical(dist.dhat_top, dist.dhat_tip, dist.d_tt, params, variant, image_size))
-
-
 def calibrate_theta(dhat_top, dhat_tip, d_tt, theta_gt_deg, variant: str = DEFAULT_VARIANT,
                     image_size: int = REFERENCE_SIZE_PX, candidates_T=None) -> ThetaParams:
     """Least-squares fit of (T, alpha, omega, sigma) to ground-truth theta.

@@ -25,7 +25,7 @@ from pathlib import Path
 from straw3d import atomic
 from straw3d.berries.asset import compute_content_hash, find_berries, load_berry, validate_id
 from straw3d.errors import InputError, Straw3DError
-from straw3d.pipeline import state, transfer
+from straw3d.pipeline import node_files, state
 from straw3d.pipeline.config import BuildConfig
 from straw3d.pipeline.executors import Job, make_executor, run_jobs
 from straw3d.pipeline.fingerprint import code_version, photo_files, photos_hash, render_input_hash
@@ -193,7 +193,7 @@ def _plan_reconstruction(cfg: BuildConfig, report: BuildReport) -> list[tuple[Jo
                   log_path=str((cfg.out / LOGS_DIR / f"{bid}.log").resolve()), timeout_s=cfg.timeout_s,
                   # Without a shared disk the photos travel to the node and the new asset folder
                   # comes back into the berries folder (one rename).
-                  paths={"photos_dir": transfer.IN, "berries_dir": transfer.OUT})
+                  paths={"photos_dir": node_files.IN, "berries_dir": node_files.OUT})
         jobs.append((job, digest))
     return jobs
 
@@ -278,7 +278,7 @@ def _plan_render(cfg: BuildConfig, report: BuildReport, berry_dirs=None, view_in
                          "log_path": str((cfg.out / LOGS_DIR / f"{bid}.log").resolve()),
                          "threads": 0, **({"view_indices": views} if views is not None else {})},
                         log_path=str((cfg.out / LOGS_DIR / f"{bid}.log").resolve()), timeout_s=cfg.timeout_s,
-                        paths={"berry_dir": transfer.IN, "staging": transfer.OUT, "log_path": transfer.LOG},
+                        paths={"berry_dir": node_files.IN, "staging": node_files.OUT, "log_path": node_files.LOG},
                         # only the files the asset's hash covers: not its qa/ folder, say
                         include={"berry_dir": [p.relative_to(asset.root).as_posix() for p in asset.files()]}))
     for job in jobs:  # fewer berries than workers: give each Blender the idle cores

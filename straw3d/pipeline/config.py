@@ -17,7 +17,7 @@ models are trained::
       retries: 1                # a failed berry is tried 1 + retries times
       timeout_s: 3600           # wall-clock limit of one berry's job
       synthetic: {n: 127, seed: 0}   # optional: procedural berries generated into `berries`
-      reconstruct: {}           # optional: photogrammetry.add_berry.AddBerryOptions fields
+      reconstruct: {}           # optional: photogrammetry.photos_to_berry.AddBerryOptions fields
       card: {contact_sheets: 4} # how many contact sheets the dataset card shows
     train:                      # optional: straw3d.train.presets.TrainConfig
       preset: paper             # paper | cpu-small
@@ -104,7 +104,7 @@ class BuildConfig:
     retries: int = rng(0, 10, 1, integer=True)
     timeout_s: float = rng(0.0, 1e9, 3600.0, lo_open=True)
     synthetic: SyntheticConfig | None = section(optional=True)
-    # photogrammetry.add_berry.AddBerryOptions fields, read and checked by the reconstruct job (pipeline/jobs.py)
+    # photogrammetry.photos_to_berry.AddBerryOptions fields, read and checked by the reconstruct job (pipeline/jobs.py)
     reconstruct: dict = mapping(what="a mapping of add_berry options")
     card: CardConfig = section(CardConfig)
     seed: int = given(0)

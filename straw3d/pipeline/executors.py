@@ -4,7 +4,7 @@ Both executors run the *same* thing for a job: :func:`run_job_process`, which st
 Python process (``straw3d.pipeline.job_main``) for it, enforces its timeout by killing the whole
 process tree (the job and its Blender worker), and returns an outcome dict. The local executor
 calls it from N threads; the Ray executor (``ray_executor.py``) calls it inside Ray tasks, on
-nodes that need not share the driver's disk (the job's files travel with it, ``transfer.py``).
+nodes that need not share the driver's disk (the job's files travel with it, ``node_files.py``).
 Retries are the driver's business (:func:`run_jobs`), never Ray's, so that both executors retry
 identically.
 
@@ -47,7 +47,7 @@ class Job:
     """One unit of work: call ``fn`` ("module:function") with ``kwargs`` in a fresh process.
 
     ``paths`` names the keyword arguments that are paths on the driver's disk, by role
-    (``transfer.IN`` / ``OUT`` / ``LOG``), so that an executor whose machines do not share that
+    (``node_files.IN`` / ``OUT`` / ``LOG``), so that an executor whose machines do not share that
     disk can carry them; ``include`` lists, per ``IN`` folder, the only files the job needs.
     """
 

@@ -90,8 +90,3 @@ def photos_hash(photos_dir, options: dict | None = None) -> str:
             h.update(hashlib.file_digest(f, "sha256").digest())
     h.update(json.dumps(options or {}, sort_keys=True).encode())
     return "sha256:" + h.hexdigest()
-
-
-def file_sha256(path) -> str:
-    with open(path, "rb") as f:
-        return hashlib.file_digest(f, "sha256").hexdigest()

@@ -43,9 +43,9 @@ def reconstruct_berry_job(photos_dir: str, berry_id: str, berries_dir: str, opti
                           overwrite: bool = False) -> dict:
     """Photos -> berry asset in ``berries_dir/<berry_id>`` (add_berry builds it in a temporary
     folder and renames it, so a killed job leaves no half-made asset). ``options``: the fields of
-    photogrammetry.add_berry.AddBerryOptions (``sfm`` as a mapping of SfmOptions fields), read and
+    photogrammetry.photos_to_berry.AddBerryOptions (``sfm`` as a mapping of SfmOptions fields), read and
     checked by straw3d.config_file.load."""
-    from photogrammetry.add_berry import AddBerryOptions, add_berry
+    from photogrammetry.photos_to_berry import AddBerryOptions, add_berry
     from straw3d.berries.asset import load_berry
     from straw3d.config_file import load
 

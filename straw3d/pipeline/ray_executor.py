@@ -3,7 +3,7 @@
 By default no node is assumed to share the driver's disk (docs/pipeline.md, "Clusters"): a
 job's input paths are packed on the driver and put into Ray's object store, the task unpacks
 them into a temporary folder on its node, runs the job there (:func:`run_job_process`, a fresh
-process, which starts Blender), and returns what the job wrote (``transfer.OUT`` folders) with
+process, which starts Blender), and returns what the job wrote (``node_files.OUT`` folders) with
 its result; the driver unpacks that into its own folders and commits it exactly as a local
 build does. Log bytes and progress travel while the job runs, through a small actor on the
 driver's node that the driver drains. With ``shared_fs=True`` the paths are passed as they are
@@ -29,7 +29,7 @@ import time
 
 from straw3d import __version__
 from straw3d.errors import Straw3DError
-from straw3d.pipeline import transfer
+from straw3d.pipeline import node_files
 from straw3d.pipeline.executors import Job, run_job_process
 
 VERSION_CHECK_TIMEOUT_S = 180.0
@@ -94,7 +94,7 @@ def run_on_node(spec: dict, monitor, *inputs: bytes) -> dict:
     def progress(done: int, total: int) -> None:
         pending.append(("progress", key, spec["job_id"], done, total))
 
-    def flush(tail: transfer.LogTail | None = None, wait: bool = False) -> None:
+    def flush(tail: node_files.LogTail | None = None, wait: bool = False) -> None:
         if tail is not None:
             offset, data = tail.read_new()
             if data:
@@ -112,7 +112,7 @@ def run_on_node(spec: dict, monitor, *inputs: bytes) -> dict:
 
     if spec["shared_fs"]:
         # The inputs, and the dataset folder (its logs/ folder, made by the driver) must be here.
-        needed = [spec["kwargs"][k] for k, role in sorted(spec["paths"].items()) if role == transfer.IN]
+        needed = [spec["kwargs"][k] for k, role in sorted(spec["paths"].items()) if role == node_files.IN]
         needed += [os.path.dirname(p) for p in [spec["log_path"]] if p]
         missing = [p for p in needed if not os.path.exists(p)]
         if missing:
@@ -127,9 +127,9 @@ def run_on_node(spec: dict, monitor, *inputs: bytes) -> dict:
         return out
     t0 = time.time()
     with tempfile.TemporaryDirectory(prefix=f"straw3d-{spec['job_id']}-") as tmp:
-        kwargs, outs, log = transfer.localise(spec["kwargs"], spec["paths"], dict(zip(spec["inputs"], inputs)), tmp)
+        kwargs, outs, log = node_files.localise(spec["kwargs"], spec["paths"], dict(zip(spec["inputs"], inputs)), tmp)
         unpack_s = time.time() - t0
-        tail = transfer.LogTail(log)
+        tail = node_files.LogTail(log)
         # Where the attempt runs reaches the driver's log before the job starts, even if this
         # node dies a moment later.
         log.write_text(header + "\n")
@@ -141,7 +141,7 @@ def run_on_node(spec: dict, monitor, *inputs: bytes) -> dict:
             out["error"] = _driver_paths(out.get("error", ""), kwargs, spec["kwargs"], spec["paths"])
         t1 = time.time()
         if out.get("ok"):
-            out["files"] = {k: transfer.pack_folder_contents(d) for k, d in outs.items()}
+            out["files"] = {k: node_files.pack_folder_contents(d) for k, d in outs.items()}
         out["log"] = log.read_bytes() if log.exists() else b""
         out["node_transfer"] = {"unpack_s": unpack_s, "pack_outputs_s": time.time() - t1}
     out["node"] = node
@@ -213,7 +213,7 @@ class RayExecutor:
             raise
         # max_retries=0: a failed job is retried by run_jobs, the same way as locally.
         self._task = ray.remote(run_on_node).options(num_cpus=cpus_per_job, max_retries=0)
-        self._logs = transfer.LogAssembler()
+        self._logs = node_files.LogAssembler()
         self._sent: dict[str, dict] = {}
         self._log_paths: dict[str, str | None] = {}  # attempt key -> the driver's log file
 
@@ -223,8 +223,8 @@ class RayExecutor:
         if not self.shared_fs:
             t0 = time.time()
             for k, role in sorted(job.paths.items()):
-                if role == transfer.IN:
-                    blob = transfer.pack(job.kwargs[k], job.include.get(k))
+                if role == node_files.IN:
+                    blob = node_files.pack(job.kwargs[k], job.include.get(k))
                     stats["sent_bytes"] += len(blob)
                     inputs.append(k)
                     refs.append(ray.put(blob))
@@ -261,7 +261,7 @@ class RayExecutor:
             t0 = time.time()
             try:
                 for k, blob in sorted(files.items()):
-                    transfer.install(blob, job.kwargs[k])
+                    node_files.install(blob, job.kwargs[k])
             except (OSError, ValueError, KeyError) as e:
                 out = {"ok": False, "error": f"writing what the job sent back into {job.kwargs.get(k)}: {e}",
                        "seconds": out.get("seconds", 0.0), "node": out.get("node")}

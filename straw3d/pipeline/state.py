@@ -59,14 +59,14 @@ def load_record(dataset_dir, berry_id: str) -> BerryRecord | None:
         return None
 
 
-def is_current(dataset_dir, record: BerryRecord | None, input_hash: str, check_sha: bool = True) -> bool:
+def is_current(dataset_dir, record: BerryRecord | None, input_hash: str) -> bool:
     """True when the record matches ``input_hash`` and all its shards are present and intact."""
     if record is None or record.input_hash != input_hash or not record.shards:
         return False
     shards = Path(dataset_dir) / SHARDS_DIR
     for name, sha in record.shards.items():
         p = shards / name
-        if not p.is_file() or (check_sha and sha256_file(p) != sha):
+        if not p.is_file() or sha256_file(p) != sha:
             return False
     return True
 

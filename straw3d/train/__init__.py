@@ -2,7 +2,7 @@
 
 from straw3d import public_api
 
-__all__ = public_api(__name__, {
+__all__ = public_api(globals(), {
     "train": "straw3d.train.trainer",  # one model on one fold -> a run folder
     "load_run": "straw3d.train.predict",
     "predict_keypoints": "straw3d.train.predict",

@@ -401,7 +401,7 @@ def evaluate(data_dir, run_dirs, out_dir, timing_repeats: int = 20, progress: bo
 
     ``held_out_only``: a run trained on another dataset (e.g. another render config of the same
     berries) is scored on the samples of ``data_dir`` whose berries are in its held-out fold
-    (:func:`straw3d.train.transfer.evaluate_transfer`); runs trained on ``data_dir`` itself are
+    (:func:`straw3d.train.synthetic_to_real.evaluate_transfer`); runs trained on ``data_dir`` itself are
     scored on their held-out folds in any case."""
     from tqdm import tqdm
 
@@ -409,12 +409,12 @@ def evaluate(data_dir, run_dirs, out_dir, timing_repeats: int = 20, progress: bo
     from straw3d.train.trainer import resolve_device
 
     data_dir, out_dir = Path(data_dir), Path(out_dir)
-    from straw3d.train import transfer
+    from straw3d.train import synthetic_to_real
 
     # --data is the test set: photos (key points only) or runs trained elsewhere -> trained on / tested on.
-    if transfer.needs_transfer(data_dir, run_dirs):
-        return transfer.evaluate_transfer(data_dir, run_dirs, out_dir, progress=progress, device=device,
-                                          held_out_only=held_out_only)
+    if synthetic_to_real.needs_transfer(data_dir, run_dirs):
+        return synthetic_to_real.evaluate_transfer(data_dir, run_dirs, out_dir, progress=progress, device=device,
+                                                   held_out_only=held_out_only)
     mhash = manifest_hash(data_dir)
     folds = _group_runs(run_dirs, mhash, resolve_device(device).type)
     no_kp = [f for f, r in folds.items() if "keypoints" not in r]

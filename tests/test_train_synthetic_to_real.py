@@ -144,7 +144,7 @@ def test_held_out_only_scores_another_config_on_the_runs_held_out_berries(traine
     the command line not passing --held-out-only on to ``evaluate``."""
     import shutil
 
-    from straw3d.train.transfer import HELD_OUT_BERRIES
+    from straw3d.train.synthetic_to_real import HELD_OUT_BERRIES
 
     other = tmp_path / "other_config"
     shutil.copytree(train_dataset, other)
