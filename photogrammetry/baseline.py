@@ -6,10 +6,13 @@ peak threshold, intrinsics held during mapping, retried mappings, a second match
 prior). Each change was measured, but on some captures, so every capture is also reconstructed the
 plain way -- ``pycolmap.extract_features`` / ``match_exhaustive`` (``match_sequential`` over
 :data:`photogrammetry.sfm.EXHAUSTIVE_MAX_PHOTOS` photos) / ``incremental_mapping`` with their
-default options, the photos as given, but for one thing: SIFT keeps at most as many features per
-photo as Straw3D's own pass (``SfmOptions.max_num_features``; COLMAP's default is 8192), because
+default options, the photos as given, but for three things: SIFT keeps at most as many features
+per photo as Straw3D's own pass (``SfmOptions.max_num_features``; COLMAP's default is 8192), because
 exhaustive matching costs features^2 per pair and 80 phone photos at 8192 would take far longer
-than the reconstruction itself -- and the two are compared where they can be compared fairly:
+than the reconstruction itself; one camera for all photos (``CameraMode.SINGLE``, as Straw3D's pass:
+COLMAP's default is one per distinct EXIF, which for photos without EXIF is the same); and SIFT on
+the CPU (``Device.cpu``), so that the result does not depend on the machine having a GPU. The two
+are compared where they can be compared fairly:
 
 * one 3D point in :data:`photogrammetry.intrinsics.HOLDOUT_EVERY` of Straw3D's model (seen by at
   least three photos both models registered) is held out and Straw3D's model is bundle-adjusted
@@ -22,7 +25,13 @@ than the reconstruction itself -- and the two are compared where they can be com
 * the plain model wins when it beats Straw3D's model on the held-out points by a one-sided
   Wilcoxon signed-rank test at :data:`photogrammetry.intrinsics.TEST_ALPHA`, whatever either
   registered (more accurate cameras on fewer photos are still more accurate cameras: the case the
-  issue found on hand-held phone frames, plain 13/20 at 0.19 deg against 20/20 at 1.02 deg).
+  issue found on hand-held phone frames, plain 13/20 at 0.19 deg against 20/20 at 1.02 deg);
+* with fewer than 10 such points (the two models share too few photos) there is no verdict:
+  ``winner`` is ``"none"`` and ``why`` says so -- the photos registered alone would say nothing
+  about accuracy.
+
+With ``num_threads`` other than 1, COLMAP's multi-threaded matching and mapping make either model,
+and so the figures (not usually the verdict), vary from run to run.
 
 ``qa/qa.json: baseline`` records both models' registered photos, the held-out errors and the
 verdict. The model kept is Straw3D's either way; a capture where the plain pass wins is logged as
@@ -38,8 +47,8 @@ from pathlib import Path
 
 import numpy as np
 
-from photogrammetry.intrinsics import (HOLDOUT_EVERY, TEST_ALPHA, _bundle_adjust, _held_out, better,
-                                       held_out_errors, pycolmap_copy)
+from photogrammetry.intrinsics import (HOLDOUT_EVERY, TEST_ALPHA, better, bundle_adjust, capped, held_out_errors,
+                                       held_out_points, pycolmap_copy)
 
 log = logging.getLogger(__name__)
 
@@ -89,24 +98,25 @@ def compare_with_plain(ours, plain, num_threads: int = -1) -> dict:
         return out
     plain_id = {im.name: int(iid) for iid, im in plain.images.items() if im.has_pose}
     name_of = {int(iid): im.name for iid, im in ours.images.items()}
-    held = _held_out(ours, HOLDOUT_EVERY)
+    held = held_out_points(ours, HOLDOUT_EVERY)
     both = {pid: [(iid, xy) for iid, xy in obs if name_of[iid] in plain_id] for pid, obs in held.items()}
     both = {pid: obs for pid, obs in both.items() if len(obs) >= 3}
     out["held_out_points"] = len(both)
     if len(both) < 10:
         out["why"] = (f"the two models share too few photos to compare ({len(both)} held-out points seen by "
                       f"three or more photos both registered)")
-        out["winner"] = "straw3d" if n_ours >= n_plain else "plain"  # then the photos registered decide
+        out["winner"] = "none"
         return out
     base = pycolmap_copy(ours)
     for pid in held:
         base.delete_point3D(pid)
-    _bundle_adjust(base, focal=False, extra=False, num_threads=num_threads)
+    bundle_adjust(base, focal=False, extra=False, num_threads=num_threads)
     e_ours = held_out_errors(base, both)
     e_plain = held_out_errors(plain, {pid: [(plain_id[name_of[iid]], xy) for iid, xy in obs]
                                       for pid, obs in both.items()})
     wins, p = better(e_plain, e_ours, TEST_ALPHA)
-    out.update(held_out_px=float(np.median(e_ours)), plain_held_out_px=float(np.median(e_plain)), p_value=p,
+    out.update(held_out_px=float(np.median(capped(e_ours))), plain_held_out_px=float(np.median(capped(e_plain))),
+               p_value=p,
                winner="plain" if wins else "straw3d")
     out["why"] = (f"held-out points: median {out['held_out_px']:.3f} px (Straw3D) against "
                   f"{out['plain_held_out_px']:.3f} px (plain), one-sided Wilcoxon p = {p:.3g} for plain being better; "

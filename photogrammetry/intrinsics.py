@@ -54,7 +54,9 @@ log = logging.getLogger(__name__)
 CAUCHY_SCALE_PX = 1.0
 
 
-def _bundle_adjust(rec, focal: bool, extra: bool, num_threads: int) -> None:
+def bundle_adjust(rec, focal: bool, extra: bool, num_threads: int) -> None:
+    """Bundle-adjust ``rec`` in place (Cauchy loss of :data:`CAUCHY_SCALE_PX`, principal point held),
+    freeing the focal length and/or the extra (distortion) parameters as asked."""
     import pycolmap
 
     o = pycolmap.BundleAdjustmentOptions()
@@ -74,7 +76,7 @@ def _only_camera(rec):
     return next(iter(rec.cameras.values()))
 
 
-def _held_out(rec, every: int) -> dict[int, list[tuple[int, np.ndarray]]]:
+def held_out_points(rec, every: int) -> dict[int, list[tuple[int, np.ndarray]]]:
     """Every ``every``-th 3D point (by id) with its observations ``(image_id, xy)``: held out of the
     bundle adjustments that choose the intrinsics, to score them."""
     out = {}
@@ -119,15 +121,28 @@ def held_out_errors(rec, held: dict) -> np.ndarray:
     return np.asarray(out, float)
 
 
+# A held-out point that cannot be triangulated, or lands behind a camera, scores this many pixels:
+# the worst a prediction can be counted, so a model that loses points is charged for each one
+# (dropping them instead would reward it) and one such point cannot outweigh the rest of a mean.
+HELD_OUT_CAP_PX = 100.0
+
+
+def capped(errors: np.ndarray) -> np.ndarray:
+    """Held-out errors with inf / nan (and anything larger) counted at :data:`HELD_OUT_CAP_PX`."""
+    e = np.asarray(errors, float)
+    return np.minimum(np.nan_to_num(e, nan=HELD_OUT_CAP_PX, posinf=HELD_OUT_CAP_PX), HELD_OUT_CAP_PX)
+
+
 def better(errors: np.ndarray, than: np.ndarray, alpha: float) -> tuple[bool, float]:
     """Whether per-point ``errors`` beat ``than`` on the same held-out points: a one-sided Wilcoxon
     signed-rank test of the paired differences at level ``alpha`` (a paired test: a consistent gain
     counts, a lucky median does not; ranks, so a few points with large errors cannot decide it).
+    A point lost by one side counts at :data:`HELD_OUT_CAP_PX` for it (:func:`capped`).
     (verdict, p-value)."""
     from scipy.stats import wilcoxon
 
-    a, b = np.asarray(errors, float), np.asarray(than, float)
-    ok = np.isfinite(a) & np.isfinite(b) & (a != b)
+    a, b = capped(errors), capped(than)
+    ok = a != b
     if ok.sum() < 10:  # too few to say anything
         return False, 1.0
     p = float(wilcoxon(a[ok], b[ok], alternative="less").pvalue)
@@ -151,7 +166,7 @@ MIN_HELD_OUT_GAIN = 0.02
 def _fit(rec, steps, num_threads: int):
     out = pycolmap_copy(rec)
     for focal, extra in steps:
-        _bundle_adjust(out, focal=focal, extra=extra, num_threads=num_threads)
+        bundle_adjust(out, focal=focal, extra=extra, num_threads=num_threads)
     return out
 
 
@@ -225,9 +240,10 @@ def focal_determination(rec, num_threads: int = -1, step: float = PROFILE_STEP) 
         p = np.array(c.params)
         p[f_idx] = p[f_idx] * s
         c.params = p
-        _bundle_adjust(trial, focal=False, extra=False, num_threads=num_threads)
+        bundle_adjust(trial, focal=False, extra=False, num_threads=num_threads)
         sq, _ = _squared_residuals(trial, keys)
-        # a point the adjustment dropped or turned behind a camera counts at the filter's limit
+        # a point the adjustment dropped or turned behind a camera counts at twice the filter's limit
+        # (2 * INLIER_PX = 8 px, squared)
         rises.append(float(np.sum(np.minimum(sq, 4 * INLIER_PX ** 2))) - ssr0)
     rise = max(float(np.mean(rises)), 1e-12)
     noise = ssr0 / max(2 * len(sq0) - 1, 1)  # per coordinate
@@ -264,7 +280,7 @@ def refine_focal(rec, num_threads: int = -1, refine_k: bool = True):
     start = float(np.mean([cam.params[i] for i in f_idx]))
     report = {"start_focal_px": start, "error_start_px": float(rec.compute_mean_reprojection_error())}
     names = list(CANDIDATES) if (refine_k and k_idx) else ["focal"]
-    held = _held_out(rec, HOLDOUT_EVERY) if len(names) > 1 else {}
+    held = held_out_points(rec, HOLDOUT_EVERY) if len(names) > 1 else {}
     chosen = "focal"
     report["candidates"] = {}
     if len(names) > 1 and held:
@@ -276,7 +292,7 @@ def refine_focal(rec, num_threads: int = -1, refine_k: bool = True):
             trial = _fit(base, CANDIDATES[name], num_threads)
             c = _only_camera(trial)
             errs = held_out_errors(trial, held)
-            msq = float(np.mean(np.square(errs[np.isfinite(errs)]))) if np.isfinite(errs).any() else float("inf")
+            msq = float(np.mean(np.square(capped(errs))))  # over every held-out point, lost ones capped
             rec_ = {"held_out_px": float(np.median(errs)), "held_out_mean_sq_px2": msq,
                     "focal_px": float(np.mean([c.params[i] for i in f_idx])), "k": float(c.params[k_idx[0]])}
             if kept is None:

@@ -243,7 +243,8 @@ def agree_across_views(masks: dict, cams: list[Camera], cluster: ObjectCluster,
         out[n] = cv2.bitwise_and(masks[n], sil)
         cut.append(1.0 - (out[n] > 0).sum() / max(1, (masks[n] > 0).sum()))
     # A few photos lose a patch; when most lose a slice, the cameras (not the masks) disagree --
-    # a wrong focal length, say -- and the hull would cut the berry: keep the masks then.
+    # a wrong focal length, say -- and the hull would cut the berry: the masks come back uncut with
+    # the reason, and scene_masks stops there (CONSENSUS_MAX_MEDIAN_CUT) rather than carve from them.
     report = {"median_cut": float(np.median(cut)), "max_cut": float(np.max(cut)),
               "max_cut_photo": names[int(np.argmax(cut))], "applied": True,
               "per_photo_cut": {n: round(float(c), 5) for n, c in zip(names, cut)}}

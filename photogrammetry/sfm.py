@@ -129,11 +129,12 @@ class SfmResult:
                 "features": self.features, "baseline": self.baseline, "timings_s": self.timings}
 
 
-def feature_density(db, mask_dir, names: list[str], width: int, height: int, max_image_size: int) -> dict:
+def feature_density(db, mask_dir, names: list[str], width: int, height: int, max_image_size: int,
+                    max_num_features: int) -> dict:
     """SIFT features inside each photo's mask, from the feature database ``db`` (extracted with
-    those masks): ``{"per_photo": {name: [count, per 1000 mask pixels]}, "median_per_kpx"}``, the
-    mask area counted at the size features were extracted at (COLMAP downscales to
-    ``max_image_size``)."""
+    those masks): ``{"per_photo": {name: [count, per 1000 mask pixels, mask fraction of the frame]},
+    "median_per_kpx", "max_num_features"}``, the mask area counted at the size features were
+    extracted at (COLMAP downscales to ``max_image_size``)."""
     import cv2
     import pycolmap
 
@@ -146,22 +147,42 @@ def feature_density(db, mask_dir, names: list[str], width: int, height: int, max
                 continue
             n = int(database.num_keypoints_for_image(im.image_id))
             mask = cv2.imread(str(Path(mask_dir) / (im.name + ".png")), cv2.IMREAD_GRAYSCALE)
-            area = float((mask > 127).sum()) * scale2 if mask is not None else 0.0
-            per[im.name] = [n, 1000.0 * n / area if area > 0 else 0.0]
+            inside = float((mask > 127).sum()) if mask is not None else 0.0
+            area = inside * scale2
+            frac = inside / float(mask.size) if mask is not None and mask.size else 0.0
+            per[im.name] = [n, 1000.0 * n / area if area > 0 else 0.0, frac]
     finally:
         database.close()
     dens = [v[1] for v in per.values()]
-    return {"per_photo": per, "median_per_kpx": float(np.median(dens)) if dens else 0.0}
+    return {"per_photo": per, "median_per_kpx": float(np.median(dens)) if dens else 0.0,
+            "max_num_features": int(max_num_features)}
+
+
+# A density says something about the skin only where the mask is the fruit and the extractor was
+# not stopped by its cap: a scene capture's mask is most of the frame (table, board, room), and a
+# photo that reached max_num_features has a density set by the cap, not by the texture.
+DENSITY_MAX_MASK_FRACTION = 0.5
+DENSITY_CAP_SHARE = 0.95
 
 
 def registration_failure_cause(num_models: int, unregistered: list[str], features: dict | None) -> str:
     """Why photos stayed unregistered, as far as the features can tell: a nearly textureless skin
-    (the unregistered photos' median density under :data:`FEW_FEATURES_PER_KPX`) with the remedies
-    that exist for it, else separate models (too little overlap), else too few matches."""
-    per = (features or {}).get("per_photo", {})
-    dens = [per[n][1] for n in unregistered if n in per]
+    (the unregistered photos' median density under :data:`FEW_FEATURES_PER_KPX`, counting only
+    photos whose mask is the fruit and whose features did not reach the cap) with the remedies that
+    exist for it, else separate models (too little overlap), else too few matches."""
+    feats = features or {}
+    per = feats.get("per_photo", {})
+    cap = feats.get("max_num_features")
+
+    def telling(v) -> bool:
+        if len(v) > 2 and v[2] > DENSITY_MAX_MASK_FRACTION:
+            return False
+        return not (cap and v[0] >= DENSITY_CAP_SHARE * cap)
+
+    rows = [per[n] for n in unregistered if n in per and telling(per[n])]
+    dens = [v[1] for v in rows]
     if dens and float(np.median(dens)) < FEW_FEATURES_PER_KPX:
-        counts = [per[n][0] for n in unregistered if n in per]
+        counts = [v[0] for v in rows]
         return (f"few features on the fruit: the unregistered photos have a median of {np.median(counts):.0f} SIFT "
                 f"features inside their masks, {np.median(dens):.1f} per 1000 mask pixels (under "
                 f"{FEW_FEATURES_PER_KPX:.0f}: a nearly textureless skin; a strawberry on the rig gives about 17, a "
@@ -376,7 +397,8 @@ def run_sfm(photos: PhotoSet, mask_dir, work_dir, berry_id: str, options: SfmOpt
     pycolmap.extract_features(db, photos.root, image_names=photos.names, camera_mode=pycolmap.CameraMode.SINGLE,
                               reader_options=reader, extraction_options=extract, device=pycolmap.Device.cpu)
     timings["features"] = time.perf_counter() - t
-    features = feature_density(db, mask_dir, photos.names, photos.width, photos.height, opt.max_image_size)
+    features = feature_density(db, mask_dir, photos.names, photos.width, photos.height, opt.max_image_size,
+                               opt.max_num_features)
 
     t = time.perf_counter()
     _match(db, len(photos.names), opt, opt.match_max_ratio, timings)

@@ -253,7 +253,7 @@ def rig_in_a_room(seed: int, k1: float, start: float = 0.9, sigma_px: float = 0.
     Returns ``(reconstruction, true focal px)``."""
     import pycolmap
 
-    from photogrammetry.intrinsics import _bundle_adjust
+    from photogrammetry.intrinsics import bundle_adjust
 
     rng = np.random.default_rng([seed, 21])
     plan = rig.default_plan(views=30, width=640, height=480, elevations_deg=tuple(elevations_deg), seed=seed,
@@ -297,10 +297,10 @@ def rig_in_a_room(seed: int, k1: float, start: float = 0.9, sigma_px: float = 0.
     p = np.array(cam.params)
     p[0], p[3] = start * plan.focal_px, 0.0
     cam.params = p
-    _bundle_adjust(rec, focal=False, extra=False, num_threads=1)
+    bundle_adjust(rec, focal=False, extra=False, num_threads=1)
     for q in [q for q, pt in rec.points3D.items() if not pt.error < 4.0]:
         rec.delete_point3D(q)
-    _bundle_adjust(rec, focal=False, extra=False, num_threads=1)
+    bundle_adjust(rec, focal=False, extra=False, num_threads=1)
     return rec, plan.focal_px
 
 
@@ -349,15 +349,16 @@ def test_a_focal_length_the_photos_barely_fix_is_reported_and_warned_about():
     from types import SimpleNamespace
 
     from photogrammetry.add_berry import _intrinsics_report
-    from photogrammetry.intrinsics import WEAK_FOCAL_RISE_PCT, focal_determination, refine_focal
+    from photogrammetry.intrinsics import PROFILE_STEP, WEAK_FOCAL_RISE_PCT, refine_focal
     from photogrammetry.sfm import cameras_from_reconstruction
 
     dets, reports = {}, {}
     for name, kw in {"two rings": {}, "one ring, long lens": dict(elevations_deg=(30.0,), zoom=3.0)}.items():
         rec, f_true = rig_in_a_room(ROOM_SEED, 0.0, n_wall=0, **kw)
         out, rep = refine_focal(rec, num_threads=1, refine_k=False)
-        det = focal_determination(out, num_threads=1)
-        assert det == pytest.approx(rep["determination"])  # what refine_focal reports
+        det = rep["determination"]  # refine_focal's report carries the profile of the model it returns
+        assert set(det) == {"observations", "step_pct", "rise_pct", "sigma_pct"} and det["observations"] > 100, det
+        assert det["step_pct"] == pytest.approx(100 * PROFILE_STEP)
         dets[name] = det
         photos = SimpleNamespace(root=Path("photos"), focal_px=rep["start_focal_px"], focal_source="fallback")
         sfm = SimpleNamespace(cameras=cameras_from_reconstruction(out)[0], intrinsics=rep, distortion_k=0.0)

@@ -193,6 +193,29 @@ def test_sfm_registers_every_rendered_photo_accurately(captured_photos, captured
     per = res.features["per_photo"]
     assert sorted(per) == photos.names
     assert min(v[1] for v in per.values()) > FEW_FEATURES_PER_KPX, res.features
+    # The masks are the berry (a few % of the frame) and no photo reached the features cap.
+    assert max(v[2] for v in per.values()) < 0.2 and res.features["max_num_features"] == 2048
+    assert max(v[0] for v in per.values()) < 0.95 * 2048, res.features
+
+
+def test_a_low_density_blames_the_skin_only_where_the_mask_is_the_fruit():
+    """The weak-texture cause is drawn from photos whose mask is the fruit and whose features did
+    not stop at the cap: a scene capture's whole-frame mask, or a capped count, has a low density
+    for reasons that are not the skin. Mutant rejected: no filter (both would blame the skin)."""
+    from photogrammetry.sfm import FEW_FEATURES_PER_KPX, registration_failure_cause
+
+    names = [f"p{i}" for i in range(5)]
+    low = 0.5 * FEW_FEATURES_PER_KPX
+
+    def cause(count, frac):
+        feats = {"per_photo": {n: [count, low, frac] for n in names}, "max_num_features": 2048}
+        return registration_failure_cause(1, names, feats)
+
+    assert cause(300, 0.05).startswith("few features on the fruit")  # a smooth fruit in a tight mask
+    assert cause(300, 0.9).startswith("too few matches")  # a scene capture: the mask is the room
+    assert cause(2048, 0.3).startswith("too few matches")  # the extractor's cap, not the skin
+    assert registration_failure_cause(2, names, {"per_photo": {n: [300, low, 0.9] for n in names}}).startswith(
+        "the photos fell into several separate models")
 
 
 @pytest.mark.blender
@@ -245,9 +268,9 @@ def test_middlebury_temple_registers_and_matches_calibration(tmp_path):
     assert rep["centre_error_rel_max"] < 0.008, rep
 
     # The plain baseline (pycolmap's defaults, unmasked photos) beside it, on held-out points.
-    # Measured (three runs, 1 and 2 threads): plain 13/16 registered, held-out median 0.154-0.159 px
-    # against Straw3D's 0.146-0.154 px (p 0.97-0.996 for plain being better). With Straw3D's focal
-    # length held 7 % low (0.169-0.174 px) the plain model wins (p 1e-6..5e-5) although it registers
+    # Measured (four runs, 1 and 2 threads): plain 13/16 registered, held-out median 0.154-0.162 px
+    # against Straw3D's 0.146-0.160 px (p 0.72-0.996 for plain being better). With Straw3D's focal
+    # length held 7 % low (0.169-0.184 px) the plain model wins (p 3e-8..5e-5) although it registers
     # fewer photos: the comparison can fail (mutant rejected: the test's sides swapped in
     # compare_with_plain).
     import pycolmap
@@ -258,12 +281,15 @@ def test_middlebury_temple_registers_and_matches_calibration(tmp_path):
     print("plain baseline:", b)
     assert b["winner"] == "straw3d" and b["registered"] == 16 and b["held_out_points"] > 100, b
     assert b["plain_held_out_px"] > 0 and 0 <= b["p_value"] <= 1
-    plain = plain_reconstruction(MIDDLEBURY, photos.names, tmp_path / "plain", 0, -1, 100, 2048)
-    assert plain.num_reg_images() == b["plain_registered"]
+    # The mutant is compared with the model it was made from (the one written, after the turntable
+    # prior), against one plain model: only the focal length differs between the two comparisons.
+    plain = plain_reconstruction(MIDDLEBURY, photos.names, tmp_path / "plain", 0, 1, 100, 2048)
+    ref = compare_with_plain(pycolmap.Reconstruction(res.model_dir), plain, num_threads=1)
+    assert ref["winner"] == "straw3d", ref
     wrong = pycolmap.Reconstruction(res.model_dir)
     cam = next(iter(wrong.cameras.values()))
     cam.params = np.r_[cam.params[0] * 0.93, cam.params[1:]]
     worse = compare_with_plain(wrong, plain, num_threads=1)
-    print("with the focal length 7 % low:", worse)
-    assert worse["held_out_px"] > b["held_out_px"] and worse["p_value"] < 0.05
+    print("as written:", ref, "with the focal length 7 % low:", worse)
+    assert worse["held_out_px"] > ref["held_out_px"] and worse["p_value"] < 0.05
     assert worse["winner"] == "plain"
