@@ -37,11 +37,11 @@ VARIANTS = ("mapped", "f", "f_cauchy", "f_cauchy_then_k", "fk_cauchy")
 def _variant(rec, name: str):
     import pycolmap
 
-    from photogrammetry.intrinsics import _bundle_adjust
+    from photogrammetry.intrinsics import bundle_adjust
 
     def ba(focal, extra, cauchy):
         if cauchy:
-            _bundle_adjust(rec, focal=focal, extra=extra, num_threads=1)
+            bundle_adjust(rec, focal=focal, extra=extra, num_threads=1)
             return
         o = pycolmap.BundleAdjustmentOptions()
         o.refine_focal_length, o.refine_extra_params, o.refine_principal_point = focal, extra, False
