@@ -60,5 +60,5 @@ build:
                          # 2-thread worker beat two 1-thread workers (4.49 vs 4.02 views/s, BENCHMARKS.md)
   retries: 1             # a failing berry is tried once more, then reported
   timeout_s: 3600        # one berry's job (reconstruct or render 84 views)
-  reconstruct: {}        # keyword options for add_berry, e.g. {background: white}
+  reconstruct: {}        # add_berry's settings, e.g. {background: white, berries: {b1: {top: ...}}} (docs/pipeline.md)
   card: {contact_sheets: 4}

@@ -8,11 +8,13 @@ import: no cv2, trimesh, pycolmap or bpy.
 
 from __future__ import annotations
 
+import dataclasses
+import typing
 from dataclasses import dataclass
 
 from photogrammetry.sfm import SfmOptions
 from straw3d.berries.asset import RIPENESS
-from straw3d.config_file import choice, flag, rng, section, text
+from straw3d.config_file import choice, flag, keyed, rng, section, set_fields, text
 from straw3d.seeds import SEED_RANGE
 
 # What add-berry takes: "scene" segments from the SfM sparse points (photogrammetry/scene_masks.py).
@@ -77,3 +79,49 @@ class AddBerryOptions:
         "or a YAML file with those keys. Each photo's pose comes from the board and the metric scale from its square "
         "size (instead of --scale); photos SfM misses are placed from the board; the board is kept out of the masks"))
     sfm: SfmOptions = section(SfmOptions)  # photogrammetry.sfm.SfmOptions: each field declares its check
+
+
+# A build reconstructs many photo sets with one ``build.reconstruct`` section: these fields are
+# one berry's (where its top is, its work folder) and are given per berry only, under
+# ``build.reconstruct.berries.<id>``; ``overwrite`` is the build's to decide.
+PER_BERRY_ONLY = ("top", "tip", "keep_work")
+# These are set for every berry and may be replaced for one (a berry of another cultivar, measured
+# with callipers, photographed with another lens).
+PER_BERRY_TOO = ("cultivar", "ripeness", "scale", "focal_px")
+BUILD_DECIDES = ("overwrite",)
+
+
+def _fields_of(cls, names) -> list:
+    """``(name, type, field)`` of the dataclass ``cls``'s fields ``names``: the same declarations
+    (default, check, help) in another dataclass, so that a setting is still declared once."""
+    hints = typing.get_type_hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        if f.name in names:
+            kw = ({"default_factory": f.default_factory} if f.default_factory is not dataclasses.MISSING
+                  else {"default": f.default})
+            out.append((f.name, hints[f.name], dataclasses.field(metadata=f.metadata, **kw)))
+    return out
+
+
+BerryInputs = dataclasses.make_dataclass("BerryInputs", _fields_of(AddBerryOptions, PER_BERRY_ONLY + PER_BERRY_TOO))
+BerryInputs.__module__ = __name__
+BerryInputs.__doc__ = ("One berry's inputs in a build (``build.reconstruct.berries.<id>``): "
+                       "AddBerryOptions' fields of that name, declared there.")
+
+_SHARED = [f.name for f in dataclasses.fields(AddBerryOptions) if f.name not in PER_BERRY_ONLY + BUILD_DECIDES]
+ReconstructConfig = dataclasses.make_dataclass("ReconstructConfig", _fields_of(AddBerryOptions, _SHARED) + [
+    ("berries", dict, keyed(BerryInputs, what="a mapping of berry ids (photo folder names) to their inputs"))])
+ReconstructConfig.__module__ = __name__
+ReconstructConfig.__doc__ = ("A build's ``reconstruct:`` section: AddBerryOptions' settings for every photo set, and "
+                             "``berries``, one berry's inputs by its id.")
+
+
+def berry_options(cfg, berry_id: str) -> dict:
+    """The AddBerryOptions fields a build's reconstruct section ``cfg`` (a ReconstructConfig) gives
+    the photo set ``berry_id``, as plain data: the shared settings that differ from their
+    defaults, replaced by the berry's own. Plain data, because it travels to the job's node and
+    keys the reconstruction (pipeline/fingerprint.py: a setting at its default does not count)."""
+    shared = {k: v for k, v in set_fields(cfg).items() if k != "berries"}
+    own = cfg.berries.get(berry_id)
+    return {**shared, **(set_fields(own) if own is not None else {})}

@@ -33,8 +33,8 @@ _GIVEN = "straw3d.given"  # a field set by the section's holder, not read from t
 
 @dataclass(frozen=True)
 class Check:
-    """What a field may hold. ``kind``: number, choice, interval, vector, flag, text, folder, mapping
-    or overrides."""
+    """What a field may hold. ``kind``: number, choice, interval, vector, flag, text, folder, mapping,
+    keyed or overrides."""
 
     kind: str
     lo: float = -math.inf
@@ -48,7 +48,7 @@ class Check:
     at_least: str | None = None  # a sibling field this one may not be below
     only_with: tuple | None = None  # (sibling, value): a set value needs sibling == value
     exists: bool = False  # folder: must exist (a directory)
-    of: type | None = None  # overrides: the dataclass whose fields the mapping sets
+    of: type | None = None  # overrides / keyed: the dataclass whose fields the mapping sets / holds
     help: str = ""  # what the setting does, for people: a command's --help is built from it
 
 
@@ -98,6 +98,12 @@ def folder(default=dataclasses.MISSING, *, optional=False, what="a folder", exis
 def mapping(*, what="a mapping"):
     """A mapping its user reads (``build.reconstruct``: add_berry's options, read in the job)."""
     return field(default_factory=dict, metadata={_CHECK: Check("mapping", what=what)})
+
+
+def keyed(cls, *, what="a mapping of names to sections"):
+    """A mapping of names (a berry id, say) to sections of the dataclass ``cls``, each read and
+    checked as a section (``build.reconstruct.berries: {berry_a: {top: ...}}``)."""
+    return field(default_factory=dict, metadata={_CHECK: Check("keyed", what=what, of=cls)})
 
 
 def overrides(cls):
@@ -191,6 +197,11 @@ def validate(obj, source=None, prefix: str | None = None, checks: dict | None = 
         c = checks.get(f.name) or f.metadata.get(_CHECK)
         if c is not None and c.kind == "overrides":
             _validate_overrides(c.of, v, source, name)
+        elif c is not None and c.kind == "keyed":
+            if not isinstance(v, dict):
+                raise InputError(source, f"expected {c.what}, got {v!r}", field=name)
+            for k, sub in v.items():
+                validate(sub, source, _dotted(name, str(k)))
         elif c is not None:
             bad = _problem(c, v, obj)
             if bad is None and c.only_with and not _unset(c, v) and getattr(obj, c.only_with[0]) != c.only_with[1]:
@@ -256,6 +267,12 @@ def _read(cls, d, source, prefix):
                            else _read(sub, {}, source, _dotted(prefix, key)))
         elif sub is not None and not dataclasses.is_dataclass(value):
             kwargs[key] = _read(sub, value, source, _dotted(prefix, key))
+        elif c is not None and c.kind == "keyed":
+            if not isinstance(value, dict):
+                raise InputError(source, f"expected {c.what}, got {value!r}", field=_dotted(prefix, key))
+            kwargs[key] = {str(k): v if dataclasses.is_dataclass(v) else
+                           _read(c.of, {} if v is None else v, source, _dotted(_dotted(prefix, key), str(k)))
+                           for k, v in value.items()}
         elif c is not None and c.kind == "folder" and c.optional and value == "":
             kwargs[key] = None  # an optional folder left empty is not set (not the working directory)
         elif c is not None and c.kind == "folder" and isinstance(value, (str, Path)) and value != "":
@@ -362,6 +379,26 @@ def check_of(cls, name: str) -> Check:
     """The :class:`Check` the dataclass ``cls`` declares for its field ``name``."""
     f = {f.name: f for f in dataclasses.fields(cls)}[name]
     return f.metadata[_CHECK]
+
+
+def set_fields(obj) -> dict:
+    """The fields of the dataclass ``obj`` that differ from their declared defaults, as plain data
+    (sections walked in turn, left out when nothing in them is set): what a user gave."""
+    out = {}
+    for f in dataclasses.fields(obj):
+        if f.metadata.get(_GIVEN) or not f.init:
+            continue
+        v = getattr(obj, f.name)
+        if dataclasses.is_dataclass(v):
+            sub = set_fields(v)
+            if sub:
+                out[f.name] = sub
+            continue
+        if isinstance(v, dict):
+            v = {k: set_fields(x) if dataclasses.is_dataclass(x) else x for k, x in v.items()}
+        if v != default_of(type(obj), f.name):
+            out[f.name] = str(v) if isinstance(v, Path) else v
+    return out
 
 
 def default_of(cls, name: str):

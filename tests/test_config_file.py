@@ -53,7 +53,15 @@ def _error(tmp_path, doc) -> str:
     ({"seed": 1, "build": {**BUILD, "seed": 2}}, "build.seed", "unknown setting(s) ['seed']"),
     ({"build": {**BUILD, "shared_fs": True}}, "build.shared_fs", "only makes sense with executor: ray"),
     ({"build": {**BUILD, "card": {"contact_sheets": -1}}}, "build.card.contact_sheets", "out of range [0, 1000]"),
-    ({"build": {**BUILD, "reconstruct": [1]}}, "build.reconstruct", "expected a mapping of add_berry options"),
+    ({"build": {**BUILD, "reconstruct": [1]}}, "build.reconstruct", "expected a mapping, got list"),
+    # build.reconstruct is read when the file is: one berry's inputs under berries.<id>, by name
+    ({"build": {**BUILD, "reconstruct": {"berries": {"b1": {"focal_px": -5}}}}},
+     "build.reconstruct.berries.b1.focal_px", "-5 is out of range (0, 1e+06]"),
+    ({"build": {**BUILD, "reconstruct": {"berries": {"b1": {"topp": "a.jpg:1,2"}}}}},
+     "build.reconstruct.berries.b1.topp", "unknown setting(s) ['topp']"),
+    ({"build": {**BUILD, "reconstruct": {"top": "a.jpg:1,2"}}}, "build.reconstruct.top", "unknown setting(s) ['top']"),
+    ({"build": {**BUILD, "reconstruct": {"sfm": {"match_max_ratio": 1.5}}}}, "build.reconstruct.sfm.match_max_ratio",
+     "1.5 is out of range (0, 1]"),
     # the train section checks its overrides as `straw3d train --set` does
     ({"train": {"keypoints": {"epochs": 0}}}, "train.keypoints.epochs", "0 is out of range [1, 100000]"),
     ({"train": {"theta": {"n_stacks": 2}}}, "train.theta.n_stacks", "unknown setting(s) ['n_stacks']"),
@@ -221,3 +229,53 @@ def test_train_and_config_set_read_values_alike():
     assert parse_set("render.sensor.noise=2.5e-2") == (["render", "sensor", "noise"], 0.025)
     with pytest.raises(InputError, match=r"--set: expected KEY=VALUE, got 'epochs' \(e\.g\. --set epochs=5\)"):
         _parse_set(["epochs"])
+
+
+def test_each_berry_of_a_build_gets_the_shared_settings_and_its_own_inputs(tmp_path):
+    """``build.reconstruct``: add_berry's settings for every photo set, and one berry's inputs (its
+    top, tip, work folder, cultivar) under ``berries.<id>``; typed when the file is read. What a job
+    gets is the settings that differ from their defaults (they key the reconstruction). Mutant
+    rejected: ``berry_options`` ignoring the berry's own inputs (b1's top and cultivar missing)."""
+    from photogrammetry.options import AddBerryOptions, berry_options
+    from straw3d.config_file import load
+
+    rec = {"background": "white", "cultivar": "Elsanta", "sfm": {"seed": 3},
+           "berries": {"b1": {"top": "photo_003.jpg:812,455", "cultivar": "Malling Centenary"}, "b2": None}}
+    cfg = Straw3DConfig.from_dict({"build": {**BUILD, "reconstruct": rec}}).build_config()
+    assert cfg.reconstruct.background == "white" and cfg.reconstruct.berries["b1"].top == "photo_003.jpg:812,455"
+    b1, b2, b3 = (berry_options(cfg.reconstruct, b) for b in ("b1", "b2", "b3"))
+    assert b1 == {"background": "white", "cultivar": "Malling Centenary", "sfm": {"seed": 3},
+                  "top": "photo_003.jpg:812,455"}, b1
+    assert b2 == b3 == {"background": "white", "cultivar": "Elsanta", "sfm": {"seed": 3}}
+    opt = load(AddBerryOptions, b1, None, "build.reconstruct")  # what the job reads
+    assert (opt.top, opt.cultivar, opt.sfm.seed, opt.background) == ("photo_003.jpg:812,455", "Malling Centenary", 3,
+                                                                      "white")
+    assert cfg.to_dict()["build"]["reconstruct"] == {**{k: v for k, v in rec.items() if k != "berries"},
+                                                     "berries": {"b1": rec["berries"]["b1"], "b2": {}}}
+    assert berry_options(Straw3DConfig.from_dict({"build": BUILD}).build_config().reconstruct, "b1") == {}
+
+
+def test_a_build_plans_each_photo_set_with_its_own_inputs_and_names_an_unknown_one(tmp_path):
+    """The reconstruct plan gives each photo set its options (the job's kwargs, and its key: a berry
+    given a top reconstructs again), and a berry id with no photo set stops the build before any job,
+    naming the field. Mutant rejected: the plan handing every job the shared options (b1's top lost)."""
+    from straw3d.pipeline.build import BuildReport, _plan_reconstruction
+
+    photos = tmp_path / "photos"
+    for bid in ("b1", "b2"):
+        (photos / bid).mkdir(parents=True)
+        for i in range(3):
+            (photos / bid / f"photo_{i:03d}.jpg").write_bytes(b"\xff\xd8 not decoded by the plan" + bytes([i]))
+
+    def plan(berries):
+        doc = {"berries": str(tmp_path / "berries"), "out": str(tmp_path / "out"), "photos": str(photos),
+               "reconstruct": {"background": "white", "berries": berries}}
+        cfg = Straw3DConfig.from_dict({"build": doc}).build_config()
+        return {job.id: (job.kwargs["options"], digest) for job, digest in _plan_reconstruction(cfg, BuildReport(tmp_path))}
+
+    plain, given = plan({}), plan({"b1": {"top": "photo_001.jpg:10,20"}})
+    assert given["b1"][0] == {"background": "white", "top": "photo_001.jpg:10,20"}
+    assert given["b2"] == plain["b2"] and given["b1"][1] != plain["b1"][1]
+    with pytest.raises(InputError, match=r"field 'build.reconstruct.berries.b9': no photo set .*b9 \(photo sets: "
+                                         r"\['b1', 'b2'\]\)"):
+        plan({"b9": {"top": "photo_001.jpg:10,20"}})

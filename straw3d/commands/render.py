@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import shutil
 import sys
@@ -65,15 +64,16 @@ def _build_config(args, berries: Path, out: Path):
     overrides = {"berries": berries, "out": out, "seed": args.seed}
     if path is None:
         print("note: no configs/straw3d.yaml; using the built-in render defaults")
-        cfg = BuildConfig.from_dict(apply_sets({}, args.set), source=sets_source("command line", args.set),
-                                    **overrides)
+        doc, source = {}, sets_source("command line", args.set)
     else:
         doc = read_config_file(path, "a mapping with 'seed:', 'render:' and 'build:' sections", empty_ok=True)
         if isinstance(doc.get("build"), dict):  # (anything else: the build config names the problem)
             doc["build"] = {k: v for k, v in doc["build"].items() if k not in ("photos", "synthetic")}
-        cfg = BuildConfig.from_dict(apply_sets(doc, args.set), source=sets_source(path, args.set), **overrides)
-    if args.device:
-        cfg.render = dataclasses.replace(cfg.render, device=args.device)
+        source = sets_source(path, args.set)
+    doc = apply_sets(doc, args.set)
+    if args.device:  # set before the config is read, so that it is checked and held in one place
+        doc["render"] = {**(doc.get("render") or {}), "device": args.device}
+    cfg = BuildConfig.from_dict(doc, source=source, **overrides)
     return cfg, path
 
 

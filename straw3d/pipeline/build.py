@@ -167,17 +167,29 @@ def _photo_sets(photos_root: Path) -> list[Path]:
 
 
 def _plan_reconstruction(cfg: BuildConfig, report: BuildReport) -> list[tuple[Job, str]]:
+    from photogrammetry.options import berry_options
+
+    given = sorted(cfg.reconstruct.berries)
+    if given and cfg.photos is None:
+        raise InputError(cfg.source, f"inputs for berries {given} but no photos folder (build.photos)",
+                         field=f"build.reconstruct.berries.{given[0]}")
     if cfg.photos is None:
         return []
+    sets = _photo_sets(cfg.photos)
+    missing = sorted(set(given) - {p.name for p in sets})
+    if missing:
+        raise InputError(cfg.source, f"no photo set {cfg.photos / missing[0]} (photo sets: "
+                         f"{sorted(p.name for p in sets)})", field=f"build.reconstruct.berries.{missing[0]}")
     jobs = []
-    for photos in _photo_sets(cfg.photos):
+    for photos in sets:
         bid = photos.name
         try:
             validate_id(bid, photos)
         except InputError as e:
             report.failed[bid] = f"reconstruct: {e}"
             continue
-        digest = photos_hash(photos, cfg.reconstruct)
+        options = berry_options(cfg.reconstruct, bid)
+        digest = photos_hash(photos, options)
         record = cfg.berries / RECONSTRUCTED / f"{bid}.json"
         has_asset = (cfg.berries / bid / "berry.yaml").is_file()
         try:
@@ -189,7 +201,7 @@ def _plan_reconstruction(cfg: BuildConfig, report: BuildReport) -> list[tuple[Jo
             continue
         job = Job(bid, "straw3d.pipeline.jobs:reconstruct_berry_job",
                   {"photos_dir": str(photos.resolve()), "berry_id": bid, "berries_dir": str(cfg.berries.resolve()),
-                   "options": cfg.reconstruct, "overwrite": has_asset},
+                   "options": options, "overwrite": has_asset},
                   log_path=str((cfg.out / LOGS_DIR / f"{bid}.log").resolve()), timeout_s=cfg.timeout_s,
                   # Without a shared disk the photos travel to the node and the new asset folder
                   # comes back into the berries folder (one rename).

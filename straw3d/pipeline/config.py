@@ -17,7 +17,9 @@ models are trained::
       retries: 1                # a failed berry is tried 1 + retries times
       timeout_s: 3600           # wall-clock limit of one berry's job
       synthetic: {n: 127, seed: 0}   # optional: procedural berries generated into `berries`
-      reconstruct: {}           # optional: photogrammetry.photos_to_berry.AddBerryOptions fields
+      reconstruct:              # optional: photogrammetry.options.ReconstructConfig
+        background: white       #   add_berry's settings for every photo set, and
+        berries: {b1: {top: "photo_003.jpg:812,455"}}   # one berry's inputs by its id
       card: {contact_sheets: 4} # how many contact sheets the dataset card shows
     train:                      # optional: straw3d.train.presets.TrainConfig
       preset: paper             # paper | cpu-small
@@ -25,8 +27,8 @@ models are trained::
                                 #   the preset's, checked as `straw3d train --set` checks them
 
 Every field declares its range or choices (straw3d.config_file); the whole file is checked
-before anything runs (``build.reconstruct``'s keys: when the reconstruct job reads them), and an
-error names the file and the dotted field (``render.samples``).
+before anything runs (``build.reconstruct`` too), and an error names the file and the dotted field
+(``render.samples``, ``build.reconstruct.berries.b1.top``).
 The seed is read once, at the top; the build is given it (``BuildConfig.seed``).
 
 Relative paths are resolved against the directory the command runs in (the repository root for
@@ -39,10 +41,11 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
+from photogrammetry.options import ReconstructConfig
 from straw3d.berries.synth_options import LOOKS, RipenessWeights, ShapeWeights, synth_options
 from straw3d.berries.synth_skin import SKINS
-from straw3d.config_file import (apply_sets, choice, flag, folder, given, load, mapping, overrides as mapping_of,
-                                 read_config_file, reject_unknown, rng, section, sets_source, text)
+from straw3d.config_file import (apply_sets, choice, flag, folder, given, load, overrides as mapping_of, read_config_file,
+                                 reject_unknown, rng, section, set_fields, sets_source, text)
 from straw3d.errors import InputError
 from straw3d.render.config import RenderConfig
 from straw3d.seeds import SEED_RANGE
@@ -104,8 +107,9 @@ class BuildConfig:
     retries: int = rng(0, 10, 1, integer=True)
     timeout_s: float = rng(0.0, 1e9, 3600.0, lo_open=True)
     synthetic: SyntheticConfig | None = section(optional=True)
-    # photogrammetry.photos_to_berry.AddBerryOptions fields, read and checked by the reconstruct job (pipeline/jobs.py)
-    reconstruct: dict = mapping(what="a mapping of add_berry options")
+    # photogrammetry.options.ReconstructConfig: add_berry's settings for every photo set, and one
+    # berry's inputs (top, tip, keep_work, ...) under berries.<id>; checked when the file is read
+    reconstruct: ReconstructConfig = section(ReconstructConfig)
     card: CardConfig = section(CardConfig)
     seed: int = given(0)
     render: RenderConfig = given()
@@ -132,7 +136,7 @@ class BuildConfig:
                 "workers": self.workers,
                 "retries": self.retries, "timeout_s": self.timeout_s,
                 "synthetic": dataclasses.asdict(self.synthetic) if self.synthetic else None,
-                "reconstruct": dict(self.reconstruct),
+                "reconstruct": set_fields(self.reconstruct),
                 "card": {"contact_sheets": self.card.contact_sheets},
             },
         }
