@@ -381,6 +381,15 @@ def check_of(cls, name: str) -> Check:
     return f.metadata[_CHECK]
 
 
+def check_value(cls, name: str, value, source=None, field: str | None = None) -> None:
+    """Check one ``value`` against the declaration of the field ``name`` of the dataclass ``cls``
+    (outside a whole config: a Python call's argument); raise the InputError the reader would,
+    naming ``field`` (default ``name``)."""
+    bad = _problem(check_of(cls, name), value, None)
+    if bad:
+        raise InputError(source, bad, field=field or name)
+
+
 def set_fields(obj) -> dict:
     """The fields of the dataclass ``obj`` that differ from their declared defaults, as plain data
     (sections walked in turn, left out when nothing in them is set): what a user gave."""

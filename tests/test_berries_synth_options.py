@@ -86,11 +86,16 @@ def _files(asset) -> dict:
     (["--ripeness", "ripe=0,dark=0"], "--ripeness", ["no ripeness stage has a positive weight"]),
     (["--achene-contrast", "1.5"], "--achene-contrast", ["[0, 1]"]),
     (["--roughness", "-0.1"], "--roughness", ["[0, 1]"]),
-    (["--skin", "red"], "--skin", ["'red'", "v2, field"]),
-    (["--look", "lab"], "--look", ["'lab'", "field"]),
+    # a choice is refused by the parser the declaration built (argparse's message, one line)
+    (["--skin", "red"], "argument --skin", ["'red'", "'v2', 'field'"]),
+    (["--look", "lab"], "argument --look", ["'lab'", "'field'"]),
 ])
 def test_bad_options_are_refused_by_name(args, option, words, tmp_path, capsys):
-    assert main(["synth-berries", "1", "--out", str(tmp_path / "b"), "--version", "2", *args]) == 2
+    try:
+        rc = main(["synth-berries", "1", "--out", str(tmp_path / "b"), "--version", "2", *args])
+    except SystemExit as e:  # argparse's refusal
+        rc = e.code
+    assert rc == 2
     err = capsys.readouterr().err
     assert f"error: {option}: " in err and all(w in err for w in words), err
     assert not (tmp_path / "b").exists()  # refused before anything is written

@@ -1,9 +1,11 @@
 """Flags built from the settings' declarations (issue 24): a flag cannot drift from its setting.
 
-``straw3d add-berry``'s flags are ``photogrammetry.options.AddBerryOptions``' fields through
+``straw3d add-berry``'s flags are ``photogrammetry.options.AddBerryOptions``' fields and
+``straw3d synth-berries``' ``straw3d.berries.options.SyntheticConfig``'s, through
 ``straw3d.commands.options_cli.add_options``; each numeric setting's declared range is the one
-enforced, at both ends, before any photo is read. Mutant rejected: ``add_options`` leaving out a
-number's default (argparse's None then differs from the declaration).
+enforced, at both ends, before any photo is read or berry made. Mutants rejected: ``add_options``
+leaving out a number's default (argparse's None then differs from the declaration);
+``add_options`` without the type of a numeric choice (``--version 2`` refused as not in [1, 2]).
 """
 
 from __future__ import annotations
@@ -14,12 +16,16 @@ import dataclasses
 import pytest
 
 from photogrammetry.options import AddBerryOptions
+from straw3d.berries.options import SyntheticConfig
 from straw3d.cli import build_parser
 from straw3d.commands.options_cli import help_text
 from straw3d.config_file import check_of, default_of, settings_of, validate
 from straw3d.errors import InputError
 
-COMMAND_ONLY = {"help", "photos", "id", "out"}  # add-berry's own arguments: not settings of a berry
+# Each command's own arguments (not settings), and the settings it takes another way (positional
+# N; a mix written STAGE=W,... and parsed by synth_options).
+COMMANDS = {"add-berry": (AddBerryOptions, {"help", "photos", "id", "out"}, set()),
+            "synth-berries": (SyntheticConfig, {"help", "out", "overwrite"}, {"n", "ripeness", "shapes"})}
 
 
 def _subparser(name: str) -> argparse.ArgumentParser:
@@ -28,13 +34,15 @@ def _subparser(name: str) -> argparse.ArgumentParser:
     return sub.choices[name]
 
 
-def test_add_berry_flags_are_the_declared_settings():
-    actions = {a.dest: a for a in _subparser("add-berry")._actions}
-    settings = set(settings_of(AddBerryOptions))
-    assert set(actions) - COMMAND_ONLY == settings  # every setting has a flag, every flag is a setting
-    for name in settings:
-        a, c, default = actions[name], check_of(AddBerryOptions, name), default_of(AddBerryOptions, name)
-        assert c.help, f"AddBerryOptions.{name} declares no help"
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_each_commands_flags_are_the_declared_settings(command):
+    cls, own, other_form = COMMANDS[command]
+    actions = {a.dest: a for a in _subparser(command)._actions}
+    settings = set(settings_of(cls))
+    assert set(actions) - own == settings  # every setting has a flag (or argument), every flag is a setting
+    for name in settings - other_form:
+        a, c, default = actions[name], check_of(cls, name), default_of(cls, name)
+        assert c.help, f"{cls.__name__}.{name} declares no help"
         assert a.help == help_text(c, default), name
         if c.kind == "flag":
             assert a.default is default and a.const is (not default), name  # store_true / store_false
@@ -43,6 +51,8 @@ def test_add_berry_flags_are_the_declared_settings():
             assert a.default == default, name
         if c.kind == "choice":
             assert list(a.choices) == list(c.options), name
+            if not isinstance(c.options[0], str):
+                assert a.type is type(c.options[0]), name
         if c.kind == "number":
             assert a.type is (int if c.integer else float), name
 
@@ -103,3 +113,29 @@ def test_out_of_range_is_refused_before_a_photo_is_read(tmp_path, setting, flag,
 
     with pytest.raises(InputError, match=rf"options: {flag}: {value} is out of range"):
         add_berry(tmp_path / "no-photos-here", "b1", tmp_path / "berries", AddBerryOptions(**{setting: value}))
+
+
+def test_synth_berries_flags_parse_and_refuse_as_declared(tmp_path, capsys):
+    """``--version 2`` parses to the declared choice; each numeric flag one step beyond its declared
+    range is refused, by its flag, before a berry is written (the function checks the same
+    declarations); the ends themselves are accepted by the declaration."""
+    from straw3d.berries.options import check
+    from straw3d.cli import main
+
+    args = build_parser().parse_args(["synth-berries", "2", "--out", "b", "--version", "2", "--roughness", "0.4"])
+    assert (args.version, args.roughness, args.faces) == (2, 0.4, default_of(SyntheticConfig, "faces"))
+    for name in ("n", "faces", "texture_px", "achene_contrast", "roughness", "specular"):
+        c = check_of(SyntheticConfig, name)
+        step = 1 if c.integer else 0.01
+        check(name, int(c.lo) if c.integer else c.lo)
+        check(name, int(c.hi) if c.integer else c.hi)
+        for beyond in (c.lo - step, c.hi + step):
+            value = int(beyond) if c.integer else beyond
+            flag = [] if name == "n" else [f"--{name.replace('_', '-')}", str(value)]
+            v2 = ["--version", "2"] if name in ("achene_contrast", "roughness", "specular") else []
+            out = tmp_path / f"{name}-{value}"
+            n = str(value) if name == "n" else "1"
+            assert main(["synth-berries", n, "--out", str(out), *v2, *flag]) != 0
+            err = capsys.readouterr().err
+            assert "out of range" in err and (name == "n" or flag[0] in err), err
+            assert not out.exists(), name

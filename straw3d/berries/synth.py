@@ -27,6 +27,8 @@ from straw3d.berries import frame
 from straw3d.berries.asset import BerryAsset, load_berry, validate_id, write_berry_yaml
 from straw3d.berries.mesh_io import vertex_normals, write_obj
 from straw3d.berries.synth_options import DEFAULT_FAMILIES, SynthOptions, as_options
+from straw3d.berries.options import SyntheticConfig, check
+from straw3d.config_file import default_of
 from straw3d.errors import InputError
 
 log = logging.getLogger(__name__)
@@ -35,8 +37,8 @@ log = logging.getLogger(__name__)
 # the sepals share the strip v in [0, CALYX_STRIP_V].
 CALYX_STRIP_V = 0.125
 BODY_FACE_SHARE = 0.88
-SYNTH_VERSION = 1  # the default generator; its output is kept as it was for existing seeds
-VERSIONS = (1, 2)
+# the default generator (declared in berries/options.py); its output is kept as it was for existing seeds
+SYNTH_VERSION = default_of(SyntheticConfig, "version")
 # Version 2 (``synth-berries --version 2``): cultivar shape families, ripeness stages with the
 # colour gradient of a ripening berry, achene pits as a normal map, subsurface scattering. FAMILIES
 # are drawn uniformly unless options choose a mix (synth_options.SHAPE_FAMILIES adds "heart" and
@@ -444,8 +446,7 @@ def _normal_map(shape: BerryShape, info: dict, px: int, height: np.ndarray) -> n
 
 
 def _check_version(version, opts: SynthOptions, where) -> None:
-    if version not in VERSIONS:
-        raise InputError(where, f"synth version must be one of {VERSIONS}, got {version!r}", field="version")
+    check("version", version, where)
     if version == 1 and not opts.is_default():
         raise InputError(where, f"options {sorted(opts.record())} need version 2 (synth-berries --version 2); "
                                 f"version 1 has none", field="version")
@@ -570,12 +571,8 @@ def synth_berries(n: int, out_dir, seed: int, faces: int = 4000, texture_px: int
     interrupted run can simply be repeated; any other existing folder is refused before anything
     is written, unless ``overwrite``.
     """
-    if not isinstance(n, (int, np.integer)) or n < 1:
-        raise InputError(out_dir, f"need at least one berry, got {n!r}", field="n")
-    if not 300 <= faces <= 200_000:
-        raise InputError(out_dir, f"faces must be 300..200000, got {faces}", field="faces")
-    if not 64 <= texture_px <= 8192:
-        raise InputError(out_dir, f"texture_px must be 64..8192, got {texture_px}", field="texture_px")
+    for name, value in (("n", n), ("seed", seed), ("faces", faces), ("texture_px", texture_px)):
+        check(name, int(value) if isinstance(value, np.integer) else value, out_dir)
     opts = as_options(options, source=out_dir)
     _check_version(version, opts, out_dir)
     out_dir = Path(out_dir)

@@ -20,7 +20,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-from straw3d.berries.synth_skin import SKINS, STAGES
+from straw3d.berries.synth_skin import STAGES
 from straw3d.config_file import rng
 from straw3d.errors import InputError
 
@@ -114,35 +114,29 @@ def parse_weights(value, allowed: tuple[str, ...], option: str, what: str, sourc
     return {n: float(f"{out[n] / total:.6g}") for n in allowed if out.get(n, 0.0) > 0}
 
 
-def _unit(value, option: str, source) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0.0 <= value <= 1.0:
-        raise InputError(source, f"expected a number in [0, 1], got {value!r}", field=option)
-    return float(value)
-
-
 def synth_options(ripeness=None, shapes=None, achene_contrast=None, skin=None, roughness=None, specular=None,
                   look=None, *, prefix: str | None = None, source=None) -> SynthOptions:
     """Checked :class:`SynthOptions`; ``look`` fills the options left None. ``prefix`` says how
     an option is named in a message: ``"--"`` (``--achene-contrast``), a config section
     (``build.synthetic``: ``build.synthetic.achene_contrast``) or None (the Python keyword)."""
+    from straw3d.berries.options import check  # the declarations (berries/options.py import this module)
+
     name = lambda key: _option_name(key, prefix)  # noqa: E731
     given = {"ripeness": ripeness, "shapes": shapes, "achene_contrast": achene_contrast, "skin": skin,
              "roughness": roughness, "specular": specular}
     given = {k: (None if v in ({}, "") else v) for k, v in given.items()}  # an empty mapping: not set
     if look is not None:
-        if look not in LOOKS:
-            raise InputError(source, f"unknown look {look!r}; allowed: {', '.join(LOOKS)}", field=name("look"))
+        check("look", look, source, name("look"))
         given = {k: (FIELD_LOOK[k] if v is None else v) for k, v in given.items()}
     out = dict(given)
     if given["ripeness"] is not None:
         out["ripeness"] = parse_weights(given["ripeness"], RIPENESS_STAGES, name("ripeness"), "ripeness stage", source)
     if given["shapes"] is not None:
         out["shapes"] = parse_weights(given["shapes"], SHAPE_FAMILIES, name("shapes"), "shape family", source)
-    if given["skin"] is not None and given["skin"] not in SKINS:
-        raise InputError(source, f"unknown skin {given['skin']!r}; allowed: {', '.join(SKINS)}", field=name("skin"))
-    for key in ("achene_contrast", "roughness", "specular"):
+    for key in ("skin", "achene_contrast", "roughness", "specular"):
         if given[key] is not None:
-            out[key] = _unit(given[key], name(key), source)
+            check(key, given[key], source, name(key))
+            out[key] = given[key] if key == "skin" else float(given[key])
     return SynthOptions(**out, look=look)
 
 

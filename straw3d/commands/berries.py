@@ -4,9 +4,17 @@ from __future__ import annotations
 
 import argparse
 
-from straw3d.berries.synth_options import LOOKS, RIPENESS_STAGES, SHAPE_FAMILIES
-from straw3d.berries.synth_skin import SKINS
+from straw3d.berries.options import SyntheticConfig
+from straw3d.berries.synth_options import RIPENESS_STAGES, SHAPE_FAMILIES
+from straw3d.commands.options_cli import add_options
+from straw3d.config_file import settings_of
 from straw3d.errors import InputError
+
+# synth-berries' flags come from berries/options.py's declarations; the version-2 options are grouped.
+V2_OPTIONS = ("achene_contrast", "skin", "roughness", "specular", "look")
+# N is positional; a mix is written STAGE=W,... on the command line (parsed by synth_options)
+NOT_FLAGS = ("n", "ripeness", "shapes")
+SYNTH_METAVARS = {"achene_contrast": "C", "roughness": "R", "specular": "S"}
 
 
 def _point(text: str):
@@ -47,14 +55,8 @@ def register(subparsers) -> None:
         description="Write N procedural berries (half unripe, half ripe) to DIR/synth_<seed>_<i>/.")
     s.add_argument("n", type=int, help="how many berries")
     s.add_argument("--out", required=True, help="berries folder")
-    s.add_argument("--seed", type=int, default=0, help="population seed (recorded in each berry.yaml)")
-    s.add_argument("--version", type=int, default=1, choices=[1, 2],
-                   help="1: the original generator (default; same files for the same seed); 2: shape families "
-                        "(conic, wedge, globose, elongated), ripeness stages, achene pits (normal map), "
-                        "subsurface scattering, ids synth2_s<seed>_<i>")
-    s.add_argument("--faces", type=int, default=4000, help="approximate faces per berry (fruit body + calyx)")
-    s.add_argument("--texture-px", type=int, default=512, help="texture image size")
     s.add_argument("--overwrite", action="store_true")
+    add_options(s, SyntheticConfig, skip=V2_OPTIONS + NOT_FLAGS)
     v2 = s.add_argument_group(
         "version 2 options", "each left out keeps version 2's own draw (the same berries as before these options); "
                              "docs/berry_asset.md")
@@ -64,19 +66,8 @@ def register(subparsers) -> None:
     v2.add_argument("--shapes", metavar="FAMILY=W,...",
                     help=f"shape mix, weights over {', '.join(SHAPE_FAMILIES)} (heart: broad rounded shoulders, "
                          f"pointed tip; wide: wider than long; default: the first four equally)")
-    v2.add_argument("--achene-contrast", type=float, metavar="C",
-                    help="achenes as low-contrast dimples: seed colour and pit shade blended into the skin with "
-                         "weight C in [0, 1] (default: v2's painted seeds and pits)")
-    v2.add_argument("--skin", help=f"skin colours: {' | '.join(SKINS)} (field: the ripe stage's colours measured "
-                                   f"on a real ripe berry; default v2)")
-    v2.add_argument("--roughness", type=float, metavar="R",
-                    help="the skin's own Principled roughness in [0, 1] (berry.yaml material.roughness; higher is "
-                         "less glossy; default: the render config's)")
-    v2.add_argument("--specular", type=float, metavar="S",
-                    help="the skin's Specular IOR Level in [0, 1] (material.specular; lower is less waxy; default 0.5)")
-    v2.add_argument("--look", help=f"a preset: {' | '.join(LOOKS)} (field: ripe only; conic, heart and wide; the "
-                                   f"field skin; contrast, roughness and specular of real fruit); options given "
-                                   f"beside it win")
+    add_options(v2, SyntheticConfig, skip=[f for f in settings_of(SyntheticConfig) if f not in V2_OPTIONS],
+                metavars=SYNTH_METAVARS)
     s.set_defaults(func=_synth_berries)
 
 
@@ -103,13 +94,15 @@ def _synth_berries(args) -> int:
     from straw3d.berries.synth import synth_berries
     from straw3d.berries.synth_options import synth_options
 
-    if args.n < 1:
-        raise InputError(None, f"N must be at least 1, got {args.n}", field="n")
+    from straw3d.berries.options import check
+
+    check("n", args.n, None, "N")
+    for name in ("seed", "faces", "texture_px", "version"):  # named by their flags, before anything is made
+        check(name, getattr(args, name), None, "--" + name.replace("_", "-"))
     options = synth_options(args.ripeness, args.shapes, args.achene_contrast, args.skin, args.roughness,
                             args.specular, args.look, prefix="--")
     if args.version == 1 and not options.is_default():
-        given = [f"--{k.replace('_', '-')}" for k in ("ripeness", "shapes", "achene_contrast", "skin", "roughness",
-                                                       "specular", "look") if getattr(args, k) is not None]
+        given = [f"--{k.replace('_', '-')}" for k in ("ripeness", "shapes") + V2_OPTIONS if getattr(args, k) is not None]
         raise InputError(None, f"{', '.join(given)} need --version 2 (version 1 has no options)", field="--version")
     assets = synth_berries(args.n, args.out, args.seed, faces=args.faces, texture_px=args.texture_px,
                            overwrite=args.overwrite, version=args.version, options=options)

@@ -47,6 +47,8 @@ def add_options(parser: argparse.ArgumentParser, cls, flags: dict | None = None,
             kw.pop("metavar", None)
         elif c.kind == "choice":
             kw.update(choices=list(c.options), default=default)
+            if c.options and not isinstance(c.options[0], str):
+                kw["type"] = type(c.options[0])  # --version 2: the declared choices are numbers
         elif c.kind == "number":
             kw.update(type=int if c.integer else float, default=default)
         elif c.kind == "text":

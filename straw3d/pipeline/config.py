@@ -42,8 +42,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from photogrammetry.options import ReconstructConfig
-from straw3d.berries.synth_options import LOOKS, RipenessWeights, ShapeWeights, synth_options
-from straw3d.berries.synth_skin import SKINS
+from straw3d.berries.options import SyntheticConfig
 from straw3d.config_file import (apply_sets, choice, flag, folder, given, load, overrides as mapping_of, read_config_file,
                                  reject_unknown, rng, section, set_fields, sets_source, text)
 from straw3d.errors import InputError
@@ -53,37 +52,6 @@ from straw3d.train.presets import TrainConfig
 
 EXECUTORS = ("local", "ray")
 _EXPECTED = "a mapping with 'seed:', 'render:' and 'build:' sections"  # what a config file holds, for messages
-
-
-@dataclass
-class SyntheticConfig:
-    """``n`` procedural berries generated with ``seed`` (straw3d.berries.synth.synth_berries)."""
-
-    n: int = rng(1, 100000, 127, integer=True)
-    seed: int = rng(*SEED_RANGE, 0, integer=True)
-    faces: int = rng(300, 200000, 4000, integer=True)
-    texture_px: int = rng(64, 8192, 512, integer=True)
-    # straw3d.berries.synth generator version (2: families, stages, pits, subsurface)
-    version: int = rng(1, 2, 1, integer=True)
-    # Version-2 options (straw3d.berries.synth_options, docs/berry_asset.md); unset: v2's own draw.
-    ripeness: dict = mapping_of(RipenessWeights)  # {stage: weight}, e.g. {ripe: 0.8, turning: 0.2}
-    shapes: dict = mapping_of(ShapeWeights)  # {family: weight}, e.g. {conic: 1, heart: 1, wide: 1}
-    achene_contrast: float | None = rng(0.0, 1.0, None, optional=True)
-    skin: str | None = choice(SKINS, None, optional=True)
-    roughness: float | None = rng(0.0, 1.0, None, optional=True)
-    specular: float | None = rng(0.0, 1.0, None, optional=True)
-    look: str | None = choice(LOOKS, None, optional=True)
-
-    def options(self, source=None):
-        """The :class:`~straw3d.berries.synth_options.SynthOptions` these fields set, checked as
-        synth-berries checks them (names and ranges are checked when the file is read; a mix
-        with no positive weight, or options with version 1, here: before the build makes a berry)."""
-        opts = synth_options(self.ripeness, self.shapes, self.achene_contrast, self.skin, self.roughness,
-                             self.specular, self.look, prefix="build.synthetic", source=source)
-        if self.version == 1 and not opts.is_default():
-            raise InputError(source, f"{sorted(opts.record())} need version: 2 (version 1 has no options)",
-                             field="build.synthetic.version")
-        return opts
 
 
 @dataclass
