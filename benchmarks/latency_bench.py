@@ -12,6 +12,7 @@ and writes them all to a run file, benchmarks/results/runs/latency-<time>.json (
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import platform
 import sys
 from pathlib import Path
@@ -25,7 +26,7 @@ def main() -> int:
     from runfile import RunFile
 
     from straw3d.train.evaluate import time_models
-    from straw3d.train.presets import KINDS, preset_config
+    from straw3d.train.presets import KINDS, model_config
     from straw3d.train.predict import Run
     from straw3d.train.trainer import build_model
 
@@ -44,8 +45,9 @@ def main() -> int:
         torch.manual_seed(0)
         runs = {}
         for kind in KINDS:
-            cfg = preset_config(kind, preset)
-            runs[kind] = Run(Path("-"), {"preset": preset, "kind": kind, "config": cfg}, build_model(kind, cfg).eval())
+            cfg = model_config(kind, preset)
+            runs[kind] = Run(Path("-"), {"preset": preset, "kind": kind, "config": dataclasses.asdict(cfg)},
+                             build_model(kind, cfg).eval())
         for row in time_models(runs, repeats=args.repeats):
             rows.append(row)
             print(f"{row['preset']:>9} {row['model']:>9} input {row['input_px']:>3} px  {row['device']:<28} "

@@ -27,7 +27,7 @@ import mathutils
 import numpy as np
 
 from blender_scripts import scene as sc
-from straw3d.blender_jobs import CaptureJob
+from straw3d.blender_jobs import CaptureJob, CaptureResult
 
 
 def _pick(name: str, start, end, radius: float, material):
@@ -129,9 +129,9 @@ def main(job_path: str, result_path: str) -> None:
         path = out_dir / (Path(v.camera.name).stem + ".png")
         sc.render_to(scene, str(path))
         files.append(str(path))
-    result = {"files": files, "seconds": time.perf_counter() - t0, "device": device,
-              "blender_version": bpy.app.version_string, "peak_rss_mb": sc.peak_rss_mb()}
-    Path(result_path).write_text(json.dumps(result))
+    result = CaptureResult(files=files, seconds=time.perf_counter() - t0, device=device,
+                           blender_version=bpy.app.version_string, peak_rss_mb=sc.peak_rss_mb())
+    Path(result_path).write_text(json.dumps(result.to_dict()))
 
 
 if __name__ == "__main__":

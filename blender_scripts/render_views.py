@@ -19,7 +19,7 @@ import mathutils
 import numpy as np
 
 from blender_scripts import scene as sc
-from straw3d.blender_jobs import RenderJob
+from straw3d.blender_jobs import RenderedView, RenderJob, RenderResult
 
 
 def _write_json(path: Path, obj) -> None:
@@ -158,7 +158,7 @@ def main(job_path: str, result_path: str) -> None:
         if scene_objs is not None:
             scene_objs.show(view.occluders)
         sc.render_to(scene, path)
-        rec = {"view_index": view.view_index, "image": str(path)}
+        rec = {"view_index": int(view.view_index), "image": str(path)}
         if scene_objs is not None:
             t1 = time.perf_counter()
             rec.update(scene_objs.mask_passes(out_dir / f"view_{int(view.view_index):04d}"))
@@ -167,19 +167,13 @@ def main(job_path: str, result_path: str) -> None:
         rec.update(seconds=dt, rss_mb=sc.rss_mb())
         if probe:
             rec["probe_uv"] = sc.project_points_bpy(scene, cam, probe)
-        results.append(rec)
+        results.append(RenderedView(**rec))
         if progress is not None:
             _write_json(progress, {"done": n + 1, "total": len(job.views)})
 
-    _write_json(Path(result_path), {
-        "blender_version": bpy.app.version_string,
-        "device": device,
-        "threads": scene.render.threads,
-        "setup_s": setup_s,
-        "total_s": time.perf_counter() - t_start,
-        "peak_rss_mb": sc.peak_rss_mb(),
-        "views": results,
-    })
+    _write_json(Path(result_path), RenderResult(
+        blender_version=bpy.app.version_string, device=device, threads=scene.render.threads, setup_s=setup_s,
+        total_s=time.perf_counter() - t_start, peak_rss_mb=sc.peak_rss_mb(), views=results).to_dict())
 
 
 if __name__ == "__main__":

@@ -58,7 +58,7 @@ from photogrammetry.photos import write_jpeg_with_exif
 from straw3d import atomic
 from straw3d.berries.asset import obj_side_files
 from straw3d.berries.render_mesh import load_render_mesh
-from straw3d.blender_jobs import CaptureJob, CaptureView
+from straw3d.blender_jobs import CaptureJob, CaptureResult, CaptureView
 from straw3d.errors import InputError
 from straw3d.processes import run_blender_script
 
@@ -340,11 +340,12 @@ def capture(mesh_path, out_dir, plan: rigmod.TurntablePlan | None = None, backgr
         job = CaptureJob(mesh=arrays, picks=picks, views=views, out_dir=str(work / "renders"), samples=int(samples),
                          sensor_width_mm=plan.sensor_width_mm, sun=SUN, sky=SKY, device=device, scene=scene_spec,
                          props=props)
-        result = run_blender_script("blender_scripts.capture", job.to_dict(), timeout_s=timeout_s, threads=threads,
-                                    log_path=work / "blender.log")
+        result = CaptureResult.from_dict(run_blender_script("blender_scripts.capture", job.to_dict(),
+                                                            timeout_s=timeout_s, threads=threads,
+                                                            log_path=work / "blender.log"), "the capture worker's result")
         t_render = time.perf_counter() - t0
         maps = None  # every photo shares K and so the resampling maps
-        for c, r, png in zip(cams, renders, result["files"]):
+        for c, r, png in zip(cams, renders, result.files):
             rgba = cv2.imread(png, cv2.IMREAD_UNCHANGED)
             if rgba is None or rgba.shape[2] != 4:
                 raise InputError(png, "Blender did not write an RGBA render")
@@ -377,8 +378,8 @@ def capture(mesh_path, out_dir, plan: rigmod.TurntablePlan | None = None, backgr
             "plan": plan.to_dict(), "seed": plan.seed, "background": background, "samples": int(samples),
             "mesh": f"mesh/{mesh_name}", "source_mesh": str(mesh_path), "centre": centre.tolist(),
             "picks": picks, "sun": SUN, "sky": SKY, "turntable": turn_log,
-            "ring_radius_m": rigmod.ring_radius(cams), "blender": result.get("blender_version"),
-            "render_seconds": result.get("seconds"), "distortion": distortion_record(lens), **extra,
+            "ring_radius_m": rigmod.ring_radius(cams), "blender": result.blender_version,
+            "render_seconds": result.seconds, "distortion": distortion_record(lens), **extra,
         })
     summary = {"out_dir": str(out_dir), "photos": len(cams), "render_s": t_render,
                "total_s": time.perf_counter() - t0}

@@ -1,4 +1,4 @@
-"""The jobs the Blender workers read: one schema, stdlib dataclasses <-> JSON.
+"""The jobs the Blender workers read, and the results they write: one schema, stdlib dataclasses <-> JSON.
 
 Two workers start Blender: the render stage's (:class:`RenderJob`, written by
 ``straw3d.render.views.render_views``, read by ``blender_scripts/render_views.py``) and the virtual
@@ -8,7 +8,9 @@ Each side goes through these classes: the writer builds the job object and sends
 :class:`straw3d.geometry.camera.PinholeCamera` (OpenCV, docs/conventions.md), turned into Blender's
 in the worker by its ``to_blender()``, the one conversion.
 
-``from_dict`` refuses a missing or unknown key and names it (``RenderJob.views[3]: unknown keys
+A worker's result comes back the same way (:class:`RenderResult`, :class:`CaptureResult`): the
+worker builds it and writes ``to_dict()``, the caller reads it with ``from_dict()`` and uses its
+attributes. ``from_dict`` refuses a missing or unknown key and names it (``RenderJob.views[3]: unknown keys
 ['seeed']``): a key one side writes and the other never reads is a bug, not a default. Entries
 that only the worker interprets (Cycles settings, materials, a scene's meshes, lighting) stay
 plain JSON objects.
@@ -136,3 +138,45 @@ class CaptureJob(_Schema):
     props: list = field(default_factory=list)  # textured flat objects (the calibration board)
     material: dict = field(default_factory=dict)  # the berry's roughness/specular (worker defaults)
     pick_rgb: list = field(default_factory=lambda: [0.72, 0.58, 0.40])
+
+
+# ---- results -----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RenderedView(_Schema):
+    """One rendered view: its PNG, seconds, the worker's RSS after it; in a scene the amodal and
+    visible mask passes; with probe points their projection by Blender's own camera."""
+
+    view_index: int
+    image: str
+    seconds: float
+    rss_mb: float
+    amodal_image: str | None = None
+    visible_image: str | None = None
+    mask_seconds: float | None = None
+    probe_uv: list | None = None
+
+
+@dataclass(frozen=True)
+class RenderResult(_Schema):
+    """What ``blender_scripts/render_views.py`` reports: the device it used (``select_device``'s
+    record), threads, timings, peak RSS and each view."""
+
+    blender_version: str
+    device: dict
+    threads: int
+    setup_s: float
+    total_s: float
+    peak_rss_mb: float
+    views: list = field(metadata={"decode": _items(RenderedView)})
+
+
+@dataclass(frozen=True)
+class CaptureResult(_Schema):
+    """What ``blender_scripts/capture.py`` reports: the rendered PNGs, in the job's view order."""
+
+    files: list
+    seconds: float
+    device: dict
+    blender_version: str
+    peak_rss_mb: float

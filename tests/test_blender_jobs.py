@@ -69,6 +69,21 @@ def test_unknown_and_missing_keys_are_refused_by_name():
         RenderJob.from_dict(d)
 
 
+def test_a_worker_result_is_read_by_its_schema():
+    """The render worker's result is typed like its job (straw3d.blender_jobs.RenderResult): a key
+    the worker writes and the reader does not know, or one missing, is named."""
+    from straw3d.blender_jobs import RenderedView, RenderResult
+
+    res = RenderResult(blender_version="5.0", device={"device": "CPU"}, threads=2, setup_s=0.1, total_s=1.0,
+                       peak_rss_mb=400.0, views=[RenderedView(view_index=3, image="v.png", seconds=0.5, rss_mb=1.0)])
+    back = RenderResult.from_dict(json.loads(json.dumps(res.to_dict())))
+    assert back == res and back.views[0].image == "v.png" and back.views[0].probe_uv is None
+    d = res.to_dict()
+    d["views"][0]["imag"] = "x"
+    with pytest.raises(JobError, match=r"RenderResult\.views\[0\]: missing keys \[\], unknown keys \['imag'\]"):
+        RenderResult.from_dict(d)
+
+
 def test_what_the_workers_import_is_in_the_render_code_hash():
     """A change to the job schema (or anything else a worker imports) re-renders every berry."""
     from test_layers import ROOT, imported_files

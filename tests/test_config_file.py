@@ -84,10 +84,10 @@ def test_one_config_read_once():
 
 def test_train_set_and_add_berry_options_share_the_validator():
     from straw3d.config_file import load
-    from straw3d.train.presets import preset_config
+    from straw3d.train.presets import model_config
 
     with pytest.raises(InputError, match=r"--set optimizer: expected one of \('adam', 'rmsprop'\)"):
-        preset_config("keypoints", "paper", {"optimizer": "sgd"})
+        model_config("keypoints", "paper", {"optimizer": "sgd"})
     add_berry = importlib.import_module("photogrammetry.photos_to_berry")
     with pytest.raises(InputError, match=r"field 'build.reconstruct.calyx': expected one of \('auto', 'none'\)"):
         load(add_berry.AddBerryOptions, {"calyx": "maybe"}, None, "build.reconstruct")

@@ -14,6 +14,13 @@ SIZE = 256
 ON = {"aug_mirror": True, "aug_rotate_deg": 40.0, "aug_gain": 0.3}
 
 
+def _cfg(aug: dict):
+    """A model config (what training passes) with the augmentation settings ``aug``."""
+    from straw3d.train.presets import model_config
+
+    return model_config("keypoints", "cpu-small", aug)
+
+
 def _blob_batch(n=8, seed=0, input_size=SIZE):
     """Images holding two bright blobs exactly at the (top, tip) key points, and labels drawn
     from random angles through the project's own convention."""
@@ -56,7 +63,7 @@ def _centroids(img, input_size):
 @pytest.mark.parametrize("input_size", [256, 64])
 def test_keypoints_follow_the_image(input_size):
     batch = _blob_batch(input_size=input_size)
-    out = augment_batch(batch, {**ON, "aug_gain": 0.0}, torch.Generator().manual_seed(1))
+    out = augment_batch(batch, _cfg({**ON, "aug_gain": 0.0}), torch.Generator().manual_seed(1))
     found = _centroids(out["image"].numpy(), input_size)
     # Blob centroids move exactly with the labels (sub-pixel, allowing for bilinear resampling).
     assert np.abs(found - out["keypoints"].numpy()).max() < 0.3 * SIZE / input_size
@@ -66,7 +73,7 @@ def test_keypoints_follow_the_image(input_size):
 
 def test_angles_direction_and_heatmaps_stay_consistent():
     batch = _blob_batch(n=32, seed=3)
-    out = augment_batch(batch, ON, torch.Generator().manual_seed(7), heatmap_size=64, sigma=2.0)
+    out = augment_batch(batch, _cfg(ON), torch.Generator().manual_seed(7), heatmap_size=64, sigma=2.0)
     kp, ang, V = out["keypoints"].numpy(), out["angles"].numpy().astype(float), out["direction"].numpy()
     # phi from the moved key points is the augmented phi (the docs' phi = atan2(du, -dv)) ...
     dphi = (phi_from_keypoints(kp[:, 0], kp[:, 1]) - ang[:, 0] + 180) % 360 - 180
@@ -87,7 +94,7 @@ def test_angles_direction_and_heatmaps_stay_consistent():
 
 def test_background_stays_black_and_gain_changes_the_fruit():
     batch = _blob_batch(n=4)
-    out = augment_batch(batch, {"aug_mirror": False, "aug_rotate_deg": 0.0, "aug_gain": 0.3},
+    out = augment_batch(batch, _cfg({"aug_mirror": False, "aug_rotate_deg": 0.0, "aug_gain": 0.3}),
                         torch.Generator().manual_seed(2))
     before, after = batch["image"].numpy(), out["image"].numpy()
     assert np.all(after[before == 0] == 0)
@@ -98,12 +105,12 @@ def test_background_stays_black_and_gain_changes_the_fruit():
 def test_seeded_and_leaves_the_input_alone():
     batch = _blob_batch()
     copy = {k: v.clone() for k, v in batch.items()}
-    a = augment_batch(batch, ON, torch.Generator().manual_seed(5), heatmap_size=64, sigma=2.0)
-    b = augment_batch(batch, ON, torch.Generator().manual_seed(5), heatmap_size=64, sigma=2.0)
-    c = augment_batch(batch, ON, torch.Generator().manual_seed(6), heatmap_size=64, sigma=2.0)
+    a = augment_batch(batch, _cfg(ON), torch.Generator().manual_seed(5), heatmap_size=64, sigma=2.0)
+    b = augment_batch(batch, _cfg(ON), torch.Generator().manual_seed(5), heatmap_size=64, sigma=2.0)
+    c = augment_batch(batch, _cfg(ON), torch.Generator().manual_seed(6), heatmap_size=64, sigma=2.0)
     for k in copy:
         assert torch.equal(batch[k], copy[k])
         assert torch.equal(a[k], b[k])
     assert not torch.equal(a["image"], c["image"])
-    assert not enabled({"aug_mirror": False, "aug_rotate_deg": 0, "aug_gain": 0})
-    assert enabled(ON)
+    assert not enabled(_cfg({"aug_mirror": False, "aug_rotate_deg": 0.0, "aug_gain": 0.0}))
+    assert enabled(_cfg(ON))

@@ -159,6 +159,7 @@ def test_evaluation_and_training_targets_use_the_folded_theta(monkeypatch):
     import torch
 
     from straw3d.train import evaluate, trainer
+    from straw3d.train.presets import model_config
 
     samples = [_pose_sample("b__000", 180.0, -30.0), _pose_sample("b__001", 180.0, 30.0)]
     monkeypatch.setattr(evaluate, "iter_samples", lambda *a, **k: iter(samples))
@@ -176,6 +177,6 @@ def test_evaluation_and_training_targets_use_the_folded_theta(monkeypatch):
              "direction": torch.from_numpy(test["V"]).float(), "keypoints": torch.zeros(2, 2, 2),
              "image_size": torch.full((2,), 8.0)}
     theta_model = lambda image, kp: torch.full((2,), np.radians(30.0))  # noqa: E731
-    assert trainer.step_loss("theta", theta_model, batch, {"keypoint_jitter_px": 0.0}, None).item() < 1e-12
+    assert trainer.step_loss("theta", theta_model, batch, model_config("theta", "paper", {"keypoint_jitter_px": 0.0}), None).item() < 1e-12
     baseline = lambda image: torch.from_numpy(folded).float()  # noqa: E731
-    assert trainer.step_loss("baseline", baseline, batch, {}, None).item() < 1e-12
+    assert trainer.step_loss("baseline", baseline, batch, model_config("baseline"), None).item() < 1e-12

@@ -59,27 +59,27 @@ def test_paper_preset_follows_the_paper_text():
     regressor and the baseline lr 1e-5, ~6 epochs; the theta regressor's head "larger" than the
     baseline's. Mutants rejected: the earlier presets (RMSprop 2.5e-4 x 100 epochs; Adam 1e-4 x 50;
     a globally pooled theta head, 516 -> 256 -> 1, smaller than the baseline's)."""
-    from straw3d.train.presets import preset_config
+    from straw3d.train.presets import model_config
     from straw3d.train.trainer import build_model
 
-    kp, theta, base = (preset_config(k, "paper") for k in ("keypoints", "theta", "baseline"))
-    assert (kp["lr"], kp["epochs"], kp["max_train_s"]) == (1e-4, 6, None)
-    assert (theta["lr"], theta["epochs"]) == (base["lr"], base["epochs"]) == (1e-5, 6)
+    kp, theta, base = (model_config(k, "paper") for k in ("keypoints", "theta", "baseline"))
+    assert (kp.lr, kp.epochs, kp.max_train_s) == (1e-4, 6, None)
+    assert (theta.lr, theta.epochs) == (base.lr, base.epochs) == (1e-5, 6)
     heads = [sum(p.numel() for p in build_model(k, c).head.parameters()) for k, c in (("theta", theta), ("baseline", base))]
     assert heads[0] > heads[1]
     # Every preset trains a fixed number of epochs: no time limit unless asked for.
-    assert all(preset_config(k, p)["max_train_s"] is None for k in ("keypoints", "theta", "baseline")
+    assert all(model_config(k, p).max_train_s is None for k in ("keypoints", "theta", "baseline")
                for p in ("paper", "cpu-small"))
 
 
 def test_paper_preset_regressors_take_256_px_images_and_imagenet_names():
     # The GPU benchmark trains these at full size; on the CPU one forward pass checks the shapes:
     # both keep VGG16's 7 x 7 layout (torchvision's); the theta regressor adds the key points.
-    from straw3d.train.presets import preset_config
+    from straw3d.train.presets import model_config
     from straw3d.train.trainer import build_model
 
     torch.manual_seed(0)
-    theta, base = build_model("theta", preset_config("theta")), build_model("baseline", preset_config("baseline"))
+    theta, base = build_model("theta", model_config("theta")), build_model("baseline", model_config("baseline"))
     assert base.head[0].in_features == 512 * 7 * 7 and theta.head[0].in_features == 512 * 7 * 7 + 4
     assert theta.head[0].out_features == 512 and base.head[0].out_features == 256
     assert set(base.features.state_dict()) == set(vgg16_features().state_dict())
@@ -127,16 +127,16 @@ def test_paper_preset_has_no_visibility_head_and_the_head_leaves_the_other_weigh
     """The paper's model as printed: no visibility head, the same parameters as before issue 16.
     With the head, every other module draws the same initial weights (the head is created last).
     Mutant rejected: the head created before the heads/merges (their initial weights change)."""
-    from straw3d.train.presets import preset_config
+    from straw3d.train.presets import model_config
     from straw3d.train.trainer import build_model
 
-    assert preset_config("keypoints", "paper")["visibility_weight"] == 0.0
-    assert preset_config("keypoints", "cpu-small")["visibility_weight"] > 0
+    assert model_config("keypoints", "paper").visibility_weight == 0.0
+    assert model_config("keypoints", "cpu-small").visibility_weight > 0
     small = {"n_stacks": 2, "channels": 16, "depth": 2}
     torch.manual_seed(0)
-    off = build_model("keypoints", preset_config("keypoints", "paper", {**small}))
+    off = build_model("keypoints", model_config("keypoints", "paper", {**small}))
     torch.manual_seed(0)
-    on = build_model("keypoints", preset_config("keypoints", "paper", {**small, "visibility_weight": 1.0}))
+    on = build_model("keypoints", model_config("keypoints", "paper", {**small, "visibility_weight": 1.0}))
     assert off.visibility is None and not any(k.startswith("visibility") for k in off.state_dict())
     extra = {k for k in on.state_dict() if k.startswith("visibility.")}
     assert extra and set(on.state_dict()) - extra == set(off.state_dict())

@@ -21,7 +21,7 @@ import numpy as np
 from straw3d.berries.asset import BerryAsset, load_berry
 from straw3d.berries.keypoints import KEYPOINT_NAMES
 from straw3d.berries.render_mesh import RenderMesh, load_render_mesh
-from straw3d.blender_jobs import RenderJob, RenderView
+from straw3d.blender_jobs import RenderJob, RenderResult, RenderView
 from straw3d.dataset.sample import FORMAT_VERSION, Sample, sample_key
 from straw3d.errors import BerryError
 from straw3d.processes import BLENDER_DEVICES, BlenderWorkerError, run_blender_script
@@ -211,10 +211,12 @@ def render_views(rmesh: RenderMesh, views: list[ViewSpec], config: RenderConfig,
             # Lead with the worker's own exception line (e.g. "RuntimeError: ... no GPU"), then the log.
             errors = [ln for ln in str(e).splitlines() if re.match(r"^\w+(Error|Exception): ", ln)]
             raise BerryError(berry_id, f"rendering failed: {errors[-1] if errors else 'see log'}\n{e}") from e
-        images = [read_rgba(rec["image"]) for rec in report["views"]] if read_images else []
+        result = RenderResult.from_dict(report, "the render worker's result")
+        images = [read_rgba(v.image) for v in result.views] if read_images else []
+        report = result.to_dict()
         if scene is not None and read_images:
-            report["scene_masks"] = [{name: alpha_mask(read_rgba(rec[f"{name}_image"]))
-                                      for name in ("amodal", "visible")} for rec in report["views"]]
+            report["scene_masks"] = [{"amodal": alpha_mask(read_rgba(v.amodal_image)),
+                                      "visible": alpha_mask(read_rgba(v.visible_image))} for v in result.views]
     return images, report
 
 

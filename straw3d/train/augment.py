@@ -26,16 +26,16 @@ import torch
 from straw3d.geometry.rotations import wrap_deg
 from straw3d.train.heatmaps import gaussian_heatmaps_torch
 
-def enabled(cfg: dict) -> bool:
-    return (bool(cfg.get("aug_mirror")) or float(cfg.get("aug_rotate_deg") or 0) > 0
-            or float(cfg.get("aug_gain") or 0) > 0)
+def enabled(cfg) -> bool:
+    """Whether the model config ``cfg`` (presets.KeypointConfig / RegressorConfig) augments."""
+    return cfg.aug_mirror or cfg.aug_rotate_deg > 0 or cfg.aug_gain > 0
 
 
 def _uniform(gen, shape, lo, hi):
     return lo + (hi - lo) * torch.rand(shape, generator=gen, dtype=torch.float64)
 
 
-def augment_batch(batch: dict, cfg: dict, gen: torch.Generator, heatmap_size: int | None = None,
+def augment_batch(batch: dict, cfg, gen: torch.Generator, heatmap_size: int | None = None,
                   sigma: float = 1.0) -> dict:
     """A new batch dict with ``image``, ``keypoints``, ``angles``, ``direction`` (and ``heatmaps``
     when ``heatmap_size`` is given) transformed consistently; the input is not modified."""
@@ -46,10 +46,10 @@ def augment_batch(batch: dict, cfg: dict, gen: torch.Generator, heatmap_size: in
     V = batch["direction"].to(torch.float64).cpu().clone()
     angles = batch["angles"].to(torch.float64).cpu().clone()  # (phi, theta) deg
 
-    mirror = (torch.rand(B, generator=gen) < 0.5) if cfg.get("aug_mirror") else torch.zeros(B, dtype=torch.bool)
-    max_rot = float(cfg.get("aug_rotate_deg") or 0.0)
+    mirror = (torch.rand(B, generator=gen) < 0.5) if cfg.aug_mirror else torch.zeros(B, dtype=torch.bool)
+    max_rot = float(cfg.aug_rotate_deg)
     alpha = _uniform(gen, (B,), -max_rot, max_rot) if max_rot > 0 else torch.zeros(B, dtype=torch.float64)
-    g = float(cfg.get("aug_gain") or 0.0)
+    g = float(cfg.aug_gain)
     gain = (_uniform(gen, (B, 1, 1, 1), 1 - g, 1 + g) * _uniform(gen, (B, 3, 1, 1), 1 - g / 2, 1 + g / 2)
             if g > 0 else torch.ones(B, 3, 1, 1, dtype=torch.float64))
 
@@ -90,15 +90,15 @@ def augment_batch(batch: dict, cfg: dict, gen: torch.Generator, heatmap_size: in
     return out
 
 
-def describe(cfg: dict) -> str:
+def describe(cfg) -> str:
     if not enabled(cfg):
         return "none"
     parts = []
-    if cfg.get("aug_mirror"):
+    if cfg.aug_mirror:
         parts.append("mirror")
-    if float(cfg.get("aug_rotate_deg") or 0) > 0:
-        parts.append(f"rotate ±{cfg['aug_rotate_deg']:g}°")
-    if float(cfg.get("aug_gain") or 0) > 0:
-        parts.append(f"gain ±{cfg['aug_gain']:g}")
+    if cfg.aug_rotate_deg > 0:
+        parts.append(f"rotate ±{cfg.aug_rotate_deg:g}°")
+    if cfg.aug_gain > 0:
+        parts.append(f"gain ±{cfg.aug_gain:g}")
     return ", ".join(parts)
 

@@ -359,7 +359,7 @@ def time_models(runs: dict[str, Run], size: int = 256, repeats: int = 20) -> lis
             kp = torch.rand(1, 4, device=dev)
 
             def call():
-                xi = resize_images(x, run.cfg["input_size"])
+                xi = resize_images(x, run.cfg.input_size)
                 with torch.no_grad():
                     return model(xi, kp) if kind == "theta" else model(xi)
 
@@ -375,7 +375,7 @@ def time_models(runs: dict[str, Run], size: int = 256, repeats: int = 20) -> lis
                     torch.cuda.synchronize()
                 times.append(time.perf_counter() - t0)
             name = torch.cuda.get_device_name() if dev == "cuda" else f"CPU, {torch.get_num_threads()} torch threads"
-            out.append({"model": kind, "preset": run.record["preset"], "input_px": run.cfg["input_size"], "device": name,
+            out.append({"model": kind, "preset": run.record["preset"], "input_px": run.cfg.input_size, "device": name,
                         "median_ms": 1e3 * float(np.median(times)), "repeats": repeats,
                         "times_ms": [round(1e3 * t, 4) for t in times]})
             run.model.to(home)

@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from straw3d.errors import InputError
+from straw3d.train.presets import run_config
 from straw3d.train.trainer import build_model, resolve_device
 
 
@@ -29,8 +30,9 @@ class Run:
         return self.record["kind"]
 
     @property
-    def cfg(self) -> dict:
-        return self.record["config"]
+    def cfg(self):
+        """The run's typed config (presets.KeypointConfig / RegressorConfig), as recorded."""
+        return run_config(self.kind, self.record["config"], self.path / "run.json")
 
 
 def load_run(run_dir, device: str = "cpu") -> Run:
@@ -40,7 +42,7 @@ def load_run(run_dir, device: str = "cpu") -> Run:
     if not rec_path.exists():
         raise InputError(run_dir, "no run.json: not a Straw3D training run")
     rec = json.loads(rec_path.read_text())
-    model = build_model(rec["kind"], rec["config"])
+    model = build_model(rec["kind"], run_config(rec["kind"], rec["config"], rec_path))
     if (run_dir / "model.pt").exists():
         state = torch.load(run_dir / "model.pt", map_location="cpu", weights_only=True)
     elif (run_dir / "checkpoint.pt").exists():
@@ -65,7 +67,7 @@ def predict_keypoints(run: Run, images: torch.Tensor, image_size: float = 256.0)
     the stacks' heatmaps (straw3d.train.heatmaps)."""
     from straw3d.train.heatmaps import combine_stacks, decode_heatmaps
 
-    hm = run.model.predict(resize_images(images.to(_model_device(run)), run.cfg["input_size"]))
+    hm = run.model.predict(resize_images(images.to(_model_device(run)), run.cfg.input_size))
     return decode_heatmaps(combine_stacks(hm), image_size)
 
 
@@ -73,12 +75,12 @@ def predict_keypoints(run: Run, images: torch.Tensor, image_size: float = 256.0)
 def predict_theta_deg(run: Run, images: torch.Tensor, keypoints_px, image_size: float = 256.0) -> np.ndarray:
     dev = _model_device(run)
     kp = torch.as_tensor(np.asarray(keypoints_px, dtype=np.float32)).reshape(-1, 4).to(dev) / float(image_size)
-    return np.rad2deg(run.model(resize_images(images.to(dev), run.cfg["input_size"]), kp).cpu().numpy())
+    return np.rad2deg(run.model(resize_images(images.to(dev), run.cfg.input_size), kp).cpu().numpy())
 
 
 @torch.no_grad()
 def predict_direction(run: Run, images: torch.Tensor) -> np.ndarray:
-    return run.model(resize_images(images.to(_model_device(run)), run.cfg["input_size"])).cpu().numpy()
+    return run.model(resize_images(images.to(_model_device(run)), run.cfg.input_size)).cpu().numpy()
 
 
 def _model_device(run: Run) -> torch.device:

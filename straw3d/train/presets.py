@@ -151,6 +151,18 @@ def model_config(kind: str, preset: str = "paper", overrides: dict | None = None
                 prefix)
 
 
-def preset_config(kind: str, preset: str = "paper", overrides: dict | None = None) -> dict:
-    """The config dict of ``kind`` under ``preset`` with ``overrides`` applied (checked as a config is)."""
-    return dataclasses.asdict(model_config(kind, preset, overrides))
+# Settings added after runs were recorded, with the value that reproduces those runs: a run.json
+# whose config lacks one is read with it (run_config), and resumes when it is set to it (e.g.
+# --set visibility_weight=0). One place, instead of a default at every place that reads it.
+_AUG_OFF = dict(aug_mirror=False, aug_rotate_deg=0.0, aug_gain=0.0)
+ADDED_LATER = {"keypoints": dict(visibility_weight=0.0, visibility_detach=True, sigma=1.0, **_AUG_OFF),
+               "theta": dict(grid=1, imagenet_weights=None, **_AUG_OFF),
+               "baseline": dict(grid=1, imagenet_weights=None, **_AUG_OFF)}
+
+
+def run_config(kind: str, recorded: dict, source=None):
+    """The typed config of a recorded run (``run.json: config``), settings added since it was
+    recorded read as :data:`ADDED_LATER` gives them; checked as a config is."""
+    if kind not in MODEL_CONFIGS:
+        raise InputError(source, f"unknown model kind {kind!r}; expected one of {KINDS}", field="kind")
+    return load(MODEL_CONFIGS[kind], {**ADDED_LATER[kind], **(recorded or {})}, source, "config")

@@ -10,6 +10,8 @@ an uninterrupted one would.
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import logging
 import platform
@@ -28,54 +30,50 @@ from straw3d.seeds import derive_seed
 from straw3d.train import augment
 from straw3d.train.heatmaps import HeatmapTargets
 from straw3d.train.hourglass import StackedHourglass, heatmap_loss, visibility_loss
-from straw3d.train.presets import KINDS, preset_config
+from straw3d.train.presets import KINDS, model_config, run_config
 from straw3d.train.vgg import DirectionRegressor, ThetaRegressor, load_imagenet_features
 
 log = logging.getLogger(__name__)
 RUN_VERSION = 1
 _EXTENDABLE = ("epochs", "max_train_s")
-# Settings added after runs were recorded, with the value that reproduces those runs: a recorded
-# config without them resumes when they are set to it (e.g. --set visibility_weight=0).
-_ADDED_LATER = {"visibility_weight": 0.0, "visibility_detach": True}
-
-
-def build_model(kind: str, cfg: dict) -> torch.nn.Module:
+def build_model(kind: str, cfg) -> torch.nn.Module:
+    """The untrained model of ``kind`` for its typed config (presets.model_config / run_config)."""
     if kind == "keypoints":
-        return StackedHourglass(cfg["n_stacks"], cfg["channels"], cfg["depth"],
-                                visibility_head=cfg.get("visibility_weight", 0.0) > 0,
-                                detach_visibility=cfg.get("visibility_detach", True))
+        return StackedHourglass(cfg.n_stacks, cfg.channels, cfg.depth,
+                                visibility_head=cfg.visibility_weight > 0,
+                                detach_visibility=cfg.visibility_detach)
     if kind == "theta":
-        return ThetaRegressor(cfg["width"], cfg["hidden"], cfg.get("grid", 1))
+        return ThetaRegressor(cfg.width, cfg.hidden, cfg.grid)
     if kind == "baseline":
-        return DirectionRegressor(cfg["width"], cfg["hidden"], cfg.get("grid", 1))
+        return DirectionRegressor(cfg.width, cfg.hidden, cfg.grid)
     raise InputError(None, f"unknown model kind {kind!r}; expected one of {KINDS}", field="kind")
 
 
 def _make_data(kind, cfg, data_dir, fold_info, seed):
     # Only the key point detector learns from heatmaps; the regressors take key points as they are.
-    targets = HeatmapTargets(cfg["heatmap_size"], cfg.get("sigma", 1.0)) if kind == "keypoints" else None
+    targets = HeatmapTargets(cfg.heatmap_size, cfg.sigma) if kind == "keypoints" else None
     berries, keys = fold_info["train_berries"], fold_info.get("train_keys")  # keys: a split by image
-    if cfg["in_memory"]:
-        return SampleTensors(data_dir, berries, cfg["input_size"], progress=True, keys=keys, transform=targets)
-    return ShardStream(data_dir, berries, cfg["input_size"], seed=seed, shuffle=True, buffer=cfg["shuffle_buffer"],
+    if cfg.in_memory:
+        return SampleTensors(data_dir, berries, cfg.input_size, progress=True, keys=keys, transform=targets)
+    return ShardStream(data_dir, berries, cfg.input_size, seed=seed, shuffle=True, buffer=cfg.shuffle_buffer,
                        keys=keys, transform=targets)
 
 
 def _loader(ds, cfg, seed, epoch):
     if isinstance(ds, ShardStream):
         ds.set_epoch(epoch)
-        return DataLoader(ds, batch_size=cfg["batch_size"], num_workers=cfg["workers"], collate_fn=collate)
+        return DataLoader(ds, batch_size=cfg.batch_size, num_workers=cfg.workers, collate_fn=collate)
     g = torch.Generator().manual_seed(derive_seed(seed, "batches", epoch))
-    return DataLoader(ds, batch_size=cfg["batch_size"], shuffle=True, generator=g, collate_fn=collate,
-                      num_workers=cfg["workers"], drop_last=len(ds) > cfg["batch_size"])
+    return DataLoader(ds, batch_size=cfg.batch_size, shuffle=True, generator=g, collate_fn=collate,
+                      num_workers=cfg.workers, drop_last=len(ds) > cfg.batch_size)
 
 
 def _optimizer(model, cfg):
-    if cfg["optimizer"] == "rmsprop":
-        return torch.optim.RMSprop(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
-    if cfg["optimizer"] == "adam":
-        return torch.optim.Adam(model.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
-    raise InputError(None, f"unknown optimizer {cfg['optimizer']!r} (adam, rmsprop)", field="optimizer")
+    if cfg.optimizer == "rmsprop":
+        return torch.optim.RMSprop(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    if cfg.optimizer == "adam":
+        return torch.optim.Adam(model.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    raise InputError(None, f"unknown optimizer {cfg.optimizer!r} (adam, rmsprop)", field="optimizer")
 
 
 def resolve_device(device: str = "auto") -> torch.device:
@@ -114,17 +112,17 @@ def regressor_keypoints(batch, jitter_px: float, gen: torch.Generator | None) ->
 def step_loss(kind, model, batch, cfg, gen):
     if kind == "keypoints":
         present = batch.get("present")  # 0: a photo's key point left unlabelled, out of the loss
-        if not cfg.get("visibility_weight"):
+        if not cfg.visibility_weight:
             return heatmap_loss(model(batch["image"]), batch["heatmaps"], present)
         stacks, vis = model.forward_with_visibility(batch["image"])
         return (heatmap_loss(stacks, batch["heatmaps"], present)
-                + cfg["visibility_weight"] * visibility_loss(vis, batch["visible"], present))
+                + cfg.visibility_weight * visibility_loss(vis, batch["visible"], present))
     # The paper's targets are folded (docs/conventions.md, "Folded theta"): a calyx-side view
     # (theta < 0) teaches |theta| and the direction mirrored onto the tip side (V_z <= 0), what the
     # metrics score (train/metrics.py); the identity on views with theta >= 0.
     if kind == "theta":
         theta = torch.deg2rad(batch["angles"][:, 1]).abs()
-        pred = model(batch["image"], regressor_keypoints(batch, cfg["keypoint_jitter_px"], gen))
+        pred = model(batch["image"], regressor_keypoints(batch, cfg.keypoint_jitter_px, gen))
         return torch.nn.functional.mse_loss(pred, theta)
     d = batch["direction"]
     return torch.nn.functional.mse_loss(model(batch["image"]), torch.cat([d[:, :2], -d[:, 2:].abs()], dim=1))
@@ -180,11 +178,11 @@ def train(kind: str, data_dir, fold: int, out_dir, preset: str = "paper", seed: 
     from tqdm import tqdm
 
     data_dir, out = Path(data_dir), Path(out_dir)
-    cfg = preset_config(kind, preset, overrides)
+    cfg = model_config(kind, preset, overrides)
     if imagenet_weights is not None:
         if kind == "keypoints":
             raise InputError(imagenet_weights, "ImageNet weights apply to theta/baseline (VGG16) only")
-        cfg["imagenet_weights"] = str(imagenet_weights)
+        cfg = dataclasses.replace(cfg, imagenet_weights=str(imagenet_weights))
     mhash = manifest_hash(data_dir)
     _check_ground_truth(kind, data_dir)
     fold_info = _fold_info(data_dir, fold, splits_file)
@@ -193,8 +191,8 @@ def train(kind: str, data_dir, fold: int, out_dir, preset: str = "paper", seed: 
     torch.manual_seed(derive_seed(seed, "init", kind))
     model = build_model(kind, cfg)
     init = "random"
-    if cfg.get("imagenet_weights"):
-        init = f"imagenet:{cfg['imagenet_weights']} sha256:{load_imagenet_features(model.features, cfg['imagenet_weights'])}"
+    if kind != "keypoints" and cfg.imagenet_weights:
+        init = f"imagenet:{cfg.imagenet_weights} sha256:{load_imagenet_features(model.features, cfg.imagenet_weights)}"
     dev = resolve_device(device)
     model.to(dev)
     opt = _optimizer(model, cfg)
@@ -205,9 +203,9 @@ def train(kind: str, data_dir, fold: int, out_dir, preset: str = "paper", seed: 
             raise InputError(out, "already holds a run; pass --resume to continue it or choose another --out")
         rec = json.loads(run_path.read_text())
         # epochs and the time limit may grow on resume (train longer); nothing else may change.
-        same_cfg = {k: v for k, v in cfg.items() if k not in _EXTENDABLE}
-        rec_cfg = {k: v for k, v in {**_ADDED_LATER, **rec.get("config", {})}.items()
-                   if k not in _EXTENDABLE and (k in cfg or k not in _ADDED_LATER)}
+        same_cfg = {k: v for k, v in dataclasses.asdict(cfg).items() if k not in _EXTENDABLE}
+        rec_cfg = {k: v for k, v in dataclasses.asdict(run_config(kind, rec.get("config", {}), run_path)).items()
+                   if k not in _EXTENDABLE}
         for field, ours, theirs in (("kind", kind, rec.get("kind")), ("dataset_manifest_sha256", mhash, rec.get("dataset_manifest_sha256")),
                                     ("config", same_cfg, rec_cfg), ("seed", seed, rec.get("seed")),
                                     ("fold", fold_info, rec.get("fold"))):
@@ -222,12 +220,12 @@ def train(kind: str, data_dir, fold: int, out_dir, preset: str = "paper", seed: 
             start_epoch, history, elapsed = int(ck["epoch"]) + 1, rec.get("history", []), float(rec.get("train_s", 0))
     out.mkdir(parents=True, exist_ok=True)
 
-    record = {"version": RUN_VERSION, "kind": kind, "preset": preset, "config": cfg, "seed": int(seed),
+    record = {"version": RUN_VERSION, "kind": kind, "preset": preset, "config": dataclasses.asdict(cfg), "seed": int(seed),
               "fold": fold_info, "dataset": str(data_dir.resolve()), "dataset_manifest_sha256": mhash,
               "init_weights": init, "augmentation": augment.describe(cfg), "versions": _versions(),
               "device": describe_device(dev),
               "history": history, "train_s": elapsed, "status": "training"}
-    if start_epoch >= cfg["epochs"]:
+    if start_epoch >= cfg.epochs:
         log.info("%s: already trained for %d epochs", out, start_epoch)
         record.update(status=rec.get("status", "done"), epochs_done=start_epoch)
         atomic.write_json(run_path, record)
@@ -239,10 +237,11 @@ def train(kind: str, data_dir, fold: int, out_dir, preset: str = "paper", seed: 
 
     ds = _make_data(kind, cfg, data_dir, fold_info, seed)
     status = "done"
-    bar = tqdm(range(start_epoch, cfg["epochs"]), desc=f"train {kind}", unit="epoch", disable=not progress,
-               initial=start_epoch, total=cfg["epochs"])
+    bar = tqdm(range(start_epoch, cfg.epochs), desc=f"train {kind}", unit="epoch", disable=not progress,
+               initial=start_epoch, total=cfg.epochs)
     use_aug = augment.enabled(cfg)
-    hm_size = cfg["heatmap_size"] if kind == "keypoints" else None  # regressors need no heatmap targets
+    # only the key point detector's heatmaps follow the augmentation (regressors need no heatmap targets)
+    heatmaps = {"heatmap_size": cfg.heatmap_size, "sigma": cfg.sigma} if kind == "keypoints" else {}
     for epoch in bar:
         t0 = time.perf_counter()
         model.train()
@@ -252,7 +251,7 @@ def train(kind: str, data_dir, fold: int, out_dir, preset: str = "paper", seed: 
         for batch in _loader(ds, cfg, seed, epoch):
             batch = _to(batch, dev)
             if use_aug:
-                batch = augment.augment_batch(batch, cfg, aug_gen, heatmap_size=hm_size, sigma=cfg.get("sigma", 1.0))
+                batch = augment.augment_batch(batch, cfg, aug_gen, **heatmaps)
             loss = step_loss(kind, model, batch, cfg, gen)
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -270,8 +269,8 @@ def train(kind: str, data_dir, fold: int, out_dir, preset: str = "paper", seed: 
         # Stop before an epoch that would end past the limit (judged by the mean epoch so far),
         # so a run with a limit finishes within it rather than one epoch after.
         mean_epoch = elapsed / len(history)
-        if cfg.get("max_train_s") and elapsed + mean_epoch > cfg["max_train_s"] and epoch + 1 < cfg["epochs"]:
-            status = f"stopped at the time limit ({cfg['max_train_s']} s) after {epoch + 1} epochs"
+        if cfg.max_train_s and elapsed + mean_epoch > cfg.max_train_s and epoch + 1 < cfg.epochs:
+            status = f"stopped at the time limit ({cfg.max_train_s} s) after {epoch + 1} epochs"
             log.warning("%s: %s", out, status)
             break
     with atomic.atomic_path(out / "model.pt") as tmp:

@@ -41,7 +41,7 @@ def predict_keypoints_uncertainty(run, images: torch.Tensor, image_size: float =
     dev = next(run.model.parameters()).device
     kp, conf, spread, pvis = [], [], [], []
     for i in range(0, len(images), bs):
-        x = resize_images(images[i:i + bs].to(dev), run.cfg["input_size"])
+        x = resize_images(images[i:i + bs].to(dev), run.cfg.input_size)
         stacks, vis = run.model.forward_with_visibility(x)
         hm = combine_stacks(torch.sigmoid(torch.stack(stacks)))
         kp.append(decode_heatmaps(hm, image_size))
