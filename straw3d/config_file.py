@@ -112,10 +112,11 @@ def overrides(cls):
     return field(default_factory=dict, metadata={_CHECK: Check("overrides", of=cls)})
 
 
-def given(default=None):
-    """A field its holder sets (``BuildConfig.seed`` from the top-level ``seed:``): not a key of
-    the section, not checked there."""
-    return field(default=default, metadata={_GIVEN: True})
+def given(default=None, *, owner: bool = False):
+    """A field its holder sets (``Straw3DConfig.source``, the file it was read from): not a key of
+    the section, not checked there. ``owner``: a reference to the object holding this section
+    (``BuildConfig.config``), left out of comparison and repr (they would go round in a circle)."""
+    return field(default=default, metadata={_GIVEN: True}, compare=not owner, repr=not owner)
 
 
 def section(cls=None, *, optional=False, fields: dict | None = None, default=dataclasses.MISSING):

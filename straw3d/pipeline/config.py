@@ -61,8 +61,8 @@ class CardConfig:
 
 @dataclass
 class BuildConfig:
-    """The ``build:`` section, with the dataset's ``seed`` and ``render`` settings given by the
-    :class:`Straw3DConfig` it is read from (one place reads them)."""
+    """The ``build:`` section; ``seed``, ``render`` and ``source`` are those of the
+    :class:`Straw3DConfig` it is read from (one place holds them)."""
 
     berries: Path = folder(what="the folder of berry assets")
     out: Path = folder(what="the dataset folder")
@@ -79,9 +79,21 @@ class BuildConfig:
     # berry's inputs (top, tip, keep_work, ...) under berries.<id>; checked when the file is read
     reconstruct: ReconstructConfig = section(ReconstructConfig)
     card: CardConfig = section(CardConfig)
-    seed: int = given(0)
-    render: RenderConfig = given()
-    source: str | None = given()  # the config file this came from, for messages and the card
+    # The Straw3DConfig this section belongs to: the seed, render settings and source are its
+    # (read once, at the top; no copies here to go stale).
+    config: Straw3DConfig | None = given(owner=True)
+
+    @property
+    def seed(self) -> int:
+        return self.config.seed
+
+    @property
+    def render(self) -> RenderConfig:
+        return self.config.render
+
+    @property
+    def source(self) -> str | None:  # the config file this came from, for messages and the card
+        return self.config.source
 
     @classmethod
     def from_yaml(cls, path, sets=(), **overrides) -> BuildConfig:
@@ -146,7 +158,7 @@ class Straw3DConfig:
         cfg = load(cls, doc, source)
         cfg.source = str(source) if source is not None else None
         if cfg.build is not None:
-            cfg.build.seed, cfg.build.render, cfg.build.source = cfg.seed, cfg.render, cfg.source
+            cfg.build.config = cfg
         return cfg
 
     @classmethod
