@@ -17,6 +17,7 @@ import pytest
 
 from photogrammetry.options import AddBerryOptions
 from straw3d.berries.options import SyntheticConfig
+from straw3d.dataset.importers.options import CropSettings, ImportOptions
 from straw3d.cli import build_parser
 from straw3d.commands.options_cli import help_text
 from straw3d.config_file import check_of, default_of, settings_of, validate
@@ -25,7 +26,9 @@ from straw3d.errors import InputError
 # Each command's own arguments (not settings), and the settings it takes another way (positional
 # N; a mix written STAGE=W,... and parsed by synth_options).
 COMMANDS = {"add-berry": (AddBerryOptions, {"help", "photos", "id", "out"}, set()),
-            "synth-berries": (SyntheticConfig, {"help", "out", "overwrite"}, {"n", "ripeness", "shapes"})}
+            "synth-berries": (SyntheticConfig, {"help", "out", "overwrite"}, {"n", "ripeness", "shapes"}),
+            "import-annotations": (ImportOptions, {"help", "inputs", "fmt", "top", "tip", "out", "images", "masks",
+                                                   "config", "crop_margin", "image_size", "berry_label"}, set())}
 
 
 def _subparser(name: str) -> argparse.ArgumentParser:
@@ -139,3 +142,22 @@ def test_synth_berries_flags_parse_and_refuse_as_declared(tmp_path, capsys):
             err = capsys.readouterr().err
             assert "out of range" in err and (name == "n" or flag[0] in err), err
             assert not out.exists(), name
+
+
+def test_the_crop_is_declared_once_for_renders_and_imported_photos(tmp_path):
+    """render.image_size / render.crop_margin and import-annotations' --image-size / --margin are one
+    declaration (dataset/importers/options.py): the same check, the flags' type and range from it,
+    and the importer refuses beyond it before reading a file."""
+    from straw3d.dataset.importers.build import import_annotations
+    from straw3d.render.config import RenderConfig
+
+    actions = {a.dest: a for a in _subparser("import-annotations")._actions}
+    for name, flag in (("image_size", "--image-size"), ("crop_margin", "--margin")):
+        c = check_of(CropSettings, name)
+        assert check_of(RenderConfig, name) == c and default_of(RenderConfig, name) == default_of(CropSettings, name)
+        assert actions[name].option_strings == [flag] and actions[name].type is (int if c.integer else float)
+        assert f"[{c.lo:g}, {c.hi:g}]" in actions[name].help and actions[name].default is None
+    for kw, flag in (({"image_size": 15}, "--image-size"), ({"image_size": 4097}, "--image-size"),
+                     ({"margin": -0.01}, "--margin"), ({"margin": 1.01}, "--margin")):
+        with pytest.raises(InputError, match=rf"^{flag}: .* is out of range"):
+            import_annotations([tmp_path / "none.json"], "labelme", "2", "3", tmp_path / "out", **kw)

@@ -3,7 +3,12 @@ converting and importing dataset folders."""
 
 from __future__ import annotations
 
+import dataclasses
 import sys
+
+from straw3d.commands.options_cli import add_options, options_from_args
+from straw3d.config_file import check_of, settings_of
+from straw3d.dataset.importers.options import FORMATS, CropSettings, ImportOptions
 
 
 def register(subparsers) -> None:
@@ -30,7 +35,7 @@ def register(subparsers) -> None:
                     "See docs/real_images.md.")
     i.add_argument("inputs", nargs="+", metavar="FILES_OR_DIR",
                    help="COCO/LabelMe JSON files or folders of them; for YOLO the dataset YAML (+ label files/folders)")
-    i.add_argument("--format", required=True, choices=["coco", "labelme", "yolo"], dest="fmt")
+    i.add_argument("--format", required=True, choices=FORMATS, dest="fmt")
     which = ("a point label (LabelMe), a key point name (COCO; YOLO with kpt_names), or index:N for the N-th point, "
              "0-based. A number is a label first: LabelMe files often label points '1'..'5', and --top 2 then means "
              "the point labelled '2'. YOLO-pose has no labels: there a bare number is the index, as is index:N")
@@ -43,17 +48,15 @@ def register(subparsers) -> None:
                    "berries without an outline")
     i.add_argument("--config", default=None, help="take crop_margin, image_size and background from this config's "
                    "render section (default: the render defaults, as configs/straw3d.yaml)")
-    i.add_argument("--margin", type=float, default=None, help="crop margin each side, fraction of the berry's extent")
-    i.add_argument("--image-size", type=int, default=None, help="side of the square crops in pixels")
+    # --margin / --image-size: the declarations' type and help; unset, they come from --config
+    for name, flag_ in (("crop_margin", "--margin"), ("image_size", "--image-size")):
+        c = check_of(CropSettings, name)
+        i.add_argument(flag_, dest=name, type=int if c.integer else float, default=None,
+                       metavar=flag_.lstrip("-").upper().replace("-", "_"),
+                       help=f"{c.help} ([{c.lo:g}, {c.hi:g}]; default: the config's render.{name})")
     i.add_argument("--berry-label", nargs="+", default=None, metavar="NAME",
                    help="only boxes/outlines (LabelMe), categories (COCO) or classes (YOLO) of these names are berries")
-    i.add_argument("--calyx-label", default="calyx", help="outlines with this label are cut out of their berry")
-    i.add_argument("--skip-bad", action="store_true", help="leave out bad berries/photos (counted, with reasons, in "
-                   "the manifest) instead of stopping")
-    i.add_argument("--overwrite", action="store_true")
-    i.add_argument("--licence", default="", help="the photos' licence, recorded per photo")
-    i.add_argument("--attribution", default="", help="the photos' attribution, recorded per photo")
-    i.add_argument("--note", default="", help="a note recorded in the manifest and shown in evaluation reports")
+    add_options(i, ImportOptions)
     i.set_defaults(func=_import_annotations)
 
 
@@ -96,13 +99,12 @@ def _import_annotations(args) -> int:
 
     # The crop follows the render stage's settings, so real and rendered crops frame a berry alike.
     cfg = RenderConfig.from_yaml(args.config) if args.config else RenderConfig()
+    opt = options_from_args(ImportOptions, args, settings_of(ImportOptions))
     res = import_annotations(
         args.inputs, args.fmt, args.top, args.tip, args.out, images_dir=args.images, masks_dir=args.masks,
-        margin=cfg.crop_margin if args.margin is None else args.margin,
+        margin=cfg.crop_margin if args.crop_margin is None else args.crop_margin,
         image_size=cfg.image_size if args.image_size is None else args.image_size, background=cfg.background,
-        berry_labels=set(args.berry_label) if args.berry_label else None, calyx_label=args.calyx_label,
-        skip_bad=args.skip_bad, overwrite=args.overwrite, licence=args.licence, attribution=args.attribution,
-        note=args.note)
+        berry_labels=set(args.berry_label) if args.berry_label else None, **dataclasses.asdict(opt))
     from straw3d.pipeline.card import write_dataset_card
 
     card = write_dataset_card(res["dataset"])

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from straw3d.config_file import choice, flag, interval, load, read_config_file, rng, section, text, vector
+from straw3d.dataset.importers.options import crop_margin_setting, crop_size_setting
 from straw3d.geometry.camera import Rig
 from straw3d.processes import BLENDER_DEVICES
 
@@ -226,12 +227,12 @@ class RenderConfig:
     texture reduced to ``texture_max_px`` (the crop never resolves a 4096^2 atlas).
     """
 
-    image_size: int = rng(16, 4096, 256, integer=True)
+    image_size: int = crop_size_setting()  # declared with import-annotations' (dataset/importers/options.py)
     theta: ThetaGrid = section(ThetaGrid)
     n_phi: int = rng(1, 360, 7, integer=True)
     views: ViewsConfig = section(ViewsConfig)  # grid (default) or field views (docs/render.md)
     camera: Rig = section(Rig, fields=_RIG_CHECKS)  # the paper's rig by default
-    crop_margin: float = rng(0.0, 1.0, 0.08)  # fraction of the berry's projected extent left free on each side
+    crop_margin: float = crop_margin_setting()  # fraction of the berry's projected extent left free on each side
     samples: int = rng(1, 65536, 4, integer=True)
     max_bounces: int = rng(0, 1024, 3, integer=True)
     diffuse_bounces: int = rng(0, 1024, 2, integer=True)

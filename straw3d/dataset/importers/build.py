@@ -24,6 +24,7 @@ import numpy as np
 from straw3d import atomic
 from straw3d.dataset.contact_sheet import contact_sheet
 from straw3d.dataset.importers.crop import cut_rgb, rasterise, resample_mask, square_window
+from straw3d.dataset.importers.options import check_crop
 from straw3d.dataset.importers.records import (
     KeypointMapping, PhotoRecord, Problem, in_image, oriented_size, photo_id,
 )
@@ -245,10 +246,7 @@ def import_annotations(inputs, fmt: str, top: str, tip: str, out_dir, images_dir
     from straw3d.dataset.verify import verify_dataset
     from straw3d.dataset.writer import write_berry_shards
 
-    if not 0.0 <= float(margin) <= 1.0:
-        raise InputError(None, f"margin must be in [0, 1], got {margin}", field="--margin")
-    if not 16 <= int(image_size) <= 4096:
-        raise InputError(None, f"image size must be 16..4096, got {image_size}", field="--image-size")
+    check_crop(image_size, margin)
     out_dir = Path(out_dir)
     if out_dir.exists() and not overwrite:
         raise InputError(out_dir, "dataset folder exists: pass --overwrite to replace it", field="--out")
