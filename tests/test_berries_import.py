@@ -94,6 +94,22 @@ def test_tampered_asset_fails_hash(tmp_path, textured_ellipsoid):
         load_berry(asset.root)
 
 
+def test_a_misspelt_berry_yaml_field_is_refused_by_name(tmp_path, textured_ellipsoid):
+    """berry.yaml keeps its tools' records (import, synth, stats, photogrammetry) and refuses any
+    other key by name, as every Straw3D file does (it was filed into ``extra`` and ignored).
+    Mutant rejected: ``reject_unknown`` dropped from load_berry (the misspelt cultivar loads)."""
+    import yaml
+
+    asset = import_mesh(textured_ellipsoid, "ball", tmp_path)
+    path = asset.root / "berry.yaml"
+    d = yaml.safe_load(path.read_text())
+    assert set(d["import"]) and set(d["stats"])  # records, kept
+    d["cultivr"] = "Elsanta"
+    path.write_text(yaml.safe_dump(d))
+    with pytest.raises(InputError, match=r"berry\.yaml: field 'cultivr': unknown field\(s\) \['cultivr'\]"):
+        load_berry(asset.root, verify_hash=False)
+
+
 def test_ellipsoid_is_rotated_into_the_berry_frame(tmp_path, textured_ellipsoid):
     asset = import_mesh(textured_ellipsoid, "ball", tmp_path)
     # The source axis is +z (green cap) -> -z; in the berry frame top-tip runs along -y.

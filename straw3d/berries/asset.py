@@ -14,6 +14,7 @@ import numpy as np
 import yaml
 
 from straw3d import atomic
+from straw3d.config_file import reject_unknown
 from straw3d.errors import InputError
 
 BERRY_ID_RE = re.compile(r"^[a-z0-9_-]+$")
@@ -31,6 +32,11 @@ def validate_id(berry_id: str, source=None) -> str:
             field="id",
         )
     return berry_id
+
+
+# berry.yaml's records, by the tool that writes them (BerryAsset.extra): import-mesh, synth-berries,
+# every asset's mesh statistics, add-berry.
+RECORDS = ("import", "synth", "stats", "photogrammetry")
 
 
 @dataclass
@@ -221,6 +227,9 @@ def load_berry(berry_dir, verify_hash: bool = True) -> BerryAsset:
     material = _material(d.get("material"), root, path)
     known = {"schema_version", "id", "units", "mesh", "keypoints_3d", "calyx_faces", "texture_lowres", "cultivar",
              "ripeness", "source", "licence", "attribution", "content_hash", "material"}
+    # The records a tool writes (docs/berry_asset.md) are kept as they are; any other key is a
+    # misspelling or another tool's, refused by name as every Straw3D file refuses one.
+    reject_unknown(d, known | set(RECORDS), path, kind="field")
     asset = BerryAsset(
         root=root, id=d["id"], mesh=mesh, keypoints_3d=keypoints, units="m", calyx_faces=calyx,
         cultivar=str(d.get("cultivar", "unknown")), ripeness=ripeness, source=str(d.get("source", "")),
