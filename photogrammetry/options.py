@@ -14,9 +14,17 @@ from dataclasses import dataclass
 
 from photogrammetry.sfm import SfmOptions
 from straw3d.berries.asset import RIPENESS
-from straw3d.config_file import choice, flag, keyed, rng, section, set_fields, text
+from straw3d.camera_settings import RIG_CHECKS
+from straw3d.config_file import choice, flag, keyed, rng, section, set_fields, text, validate, vector
+from straw3d.errors import InputError
+from straw3d.geometry.camera import Rig
 from straw3d.seeds import SEED_RANGE
 
+# What the virtual rig photographs the fruit in front of (photogrammetry/rig_capture.py): a plain
+# sheet, or a scene (the picks on a wooden turntable table; with boxes and a textured wall).
+SHEET_BACKGROUNDS = ("white", "black")
+SCENE_BACKGROUNDS = ("table", "clutter")
+CAPTURE_BACKGROUNDS = SHEET_BACKGROUNDS + SCENE_BACKGROUNDS
 # What add-berry takes: "scene" segments from the SfM sparse points (photogrammetry/scene_masks.py).
 ADD_BERRY_BACKGROUNDS = ("auto", "white", "black", "scene")
 INTRINSICS = ("auto", "fixed", "refine")
@@ -79,6 +87,73 @@ class AddBerryOptions:
         "or a YAML file with those keys. Each photo's pose comes from the board and the metric scale from its square "
         "size (instead of --scale); photos SfM misses are placed from the board; the board is kept out of the masks"))
     sfm: SfmOptions = section(SfmOptions)  # photogrammetry.sfm.SfmOptions: each field declares its check
+
+
+@dataclass(frozen=True)
+class CaptureOptions:
+    """A virtual turntable session (``straw3d capture``; photogrammetry.rig.plan_cameras): the
+    camera, a geometry ``Rig`` (its focal length, sensor and image size, its distance to the
+    fruit: declared once, straw3d/camera_settings.py), and how the session goes. Angles in degrees,
+    lengths in metres. The jitters are what makes it a manual turntable (photogrammetry/rig.py)."""
+
+    views: int = rng(3, 100000, 80, integer=True, help="photos in the session, split over the rings")
+    # The paper's Olympus E-50 with its 45 mm lens at 30 cm, at a session's smaller image size.
+    camera: Rig = section(Rig, fields=RIG_CHECKS, default=Rig(width_px=1024, height_px=768))
+    elevations_deg: tuple[float, ...] = vector(0, -80.0, 80.0, (10.0, 30.0, 50.0), help=(
+        "camera heights above the turntable, one ring each, degrees"))
+    azimuth_jitter: float = rng(0.0, 1.0, 0.15, help="std of the turn error, as a fraction of the nominal step")
+    axis_offset_m: float = rng(0.0, 0.05, 0.003, help="the berry's distance from the turntable axis, metres")
+    elevation_jitter_deg: float = rng(0.0, 10.0, 1.0, help="std of each ring's height error, degrees")
+    distance_jitter_m: float = rng(0.0, 0.05, 0.003, help="std of each ring's distance error, metres")
+    roll_jitter_deg: float = rng(0.0, 10.0, 1.0, help="std of each ring's camera roll, degrees")
+    seed: int = rng(*SEED_RANGE, 0, integer=True, help="seed of the turntable jitter (recorded)")
+
+    def check(self) -> "CaptureOptions":
+        """The declared ranges, then what no single field can say: a landscape image."""
+        validate(self, None, "capture")
+        if self.width < self.height:
+            raise InputError(None, f"image size {self.width}x{self.height}: use landscape (width >= height)",
+                             field="capture.camera")
+        return self
+
+    # The camera's numbers under the names the session's code and its truth file use.
+    @property
+    def width(self) -> int:
+        return self.camera.width_px
+
+    @property
+    def height(self) -> int:
+        return self.camera.height_px
+
+    @property
+    def distance_m(self) -> float:
+        return self.camera.distance_m
+
+    @property
+    def focal_mm(self) -> float:
+        return self.camera.focal_mm
+
+    @property
+    def sensor_width_mm(self) -> float:
+        return self.camera.sensor_width_mm
+
+    @property
+    def focal_px(self) -> float:
+        return float(self.camera.K()[0, 0])
+
+    @property
+    def focal_35mm(self) -> float:
+        """35 mm-equivalent focal length (what EXIF FocalLengthIn35mmFilm holds): f * 36 / sensor width."""
+        return self.focal_mm * 36.0 / self.sensor_width_mm
+
+    def to_dict(self) -> dict:
+        """The session as ground_truth/cameras.json records it ("plan"; flat, as every earlier capture)."""
+        return {"views": self.views, "width": self.width, "height": self.height,
+                "elevations_deg": list(self.elevations_deg), "distance_m": self.distance_m,
+                "focal_mm": self.focal_mm, "sensor_width_mm": self.sensor_width_mm,
+                "azimuth_jitter": self.azimuth_jitter, "axis_offset_m": self.axis_offset_m,
+                "elevation_jitter_deg": self.elevation_jitter_deg, "distance_jitter_m": self.distance_jitter_m,
+                "roll_jitter_deg": self.roll_jitter_deg, "seed": self.seed}
 
 
 # A build reconstructs many photo sets with one ``build.reconstruct`` section: these fields are

@@ -17,69 +17,31 @@ berry it turns with the table: :func:`sun_direction` gives it per view.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import replace
 
 import numpy as np
 
 from photogrammetry.cameras import Camera
+from photogrammetry.options import CaptureOptions
 from straw3d.errors import InputError
-from straw3d.geometry.camera import Rig, intrinsics
+from straw3d.geometry.camera import intrinsics
 
 UP = np.array([0.0, 0.0, 1.0])
 
 
-@dataclass(frozen=True)
-class TurntablePlan:
-    """Parameters of a capture session. Angles in degrees, lengths in metres."""
-
-    views: int = 80
-    width: int = 1024
-    height: int = 768
-    elevations_deg: tuple[float, ...] = (10.0, 30.0, 50.0)
-    distance_m: float = 0.30
-    focal_mm: float = 45.0
-    sensor_width_mm: float = 17.3  # Four Thirds: 17.3 x 13.0 mm
-    azimuth_jitter: float = 0.15  # std of the turn error, as a fraction of the nominal step
-    axis_offset_m: float = 0.003  # berry's distance from the turntable axis
-    elevation_jitter_deg: float = 1.0
-    distance_jitter_m: float = 0.003
-    roll_jitter_deg: float = 1.0
-    seed: int = 0
-
-    def check(self) -> "TurntablePlan":
-        if self.views < 3:
-            raise InputError(None, f"need at least 3 views, got {self.views}", field="views")
-        if self.width < self.height or self.width < 32 or self.height < 32:
-            raise InputError(None, f"image size {self.width}x{self.height}: use landscape, at least 32 px",
-                             field="size")
-        if not self.elevations_deg or any(not -80 < e < 80 for e in self.elevations_deg):
-            raise InputError(None, f"elevations {self.elevations_deg} must be in (-80, 80) degrees",
-                             field="elevations_deg")
-        if self.distance_m <= 0 or self.focal_mm <= 0 or self.sensor_width_mm <= 0:
-            raise InputError(None, "distance, focal length and sensor width must be positive", field="distance_m")
-        return self
-
-    @property
-    def focal_px(self) -> float:
-        return self.focal_mm / self.sensor_width_mm * self.width
-
-    @property
-    def focal_35mm(self) -> float:
-        """35 mm-equivalent focal length (what EXIF FocalLengthIn35mmFilm holds): f * 36 / sensor width."""
-        return self.focal_mm * 36.0 / self.sensor_width_mm
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["elevations_deg"] = list(self.elevations_deg)
-        return d
+# The camera keys a session is often given by (width=640, ...): the Rig's own fields.
+_CAMERA_KEYS = {"width": "width_px", "height": "height_px", "distance_m": "distance_m", "focal_mm": "focal_mm",
+                "sensor_width_mm": "sensor_width_mm"}
 
 
-def default_plan(**overrides) -> TurntablePlan:
-    """The paper's rig (straw3d.geometry.camera.Rig) with our default session size."""
-    r = Rig()
-    base = dict(focal_mm=r.focal_mm, sensor_width_mm=r.sensor_width_mm, distance_m=r.distance_m)
-    base.update(overrides)
-    return TurntablePlan(**base).check()
+def default_plan(**overrides) -> CaptureOptions:
+    """A session with CaptureOptions' defaults (the paper's rig, our session size) and
+    ``overrides``, checked; the camera's numbers may be given flat (``width=640, focal_mm=100``)."""
+    camera = {_CAMERA_KEYS[k]: overrides.pop(k) for k in list(overrides) if k in _CAMERA_KEYS}
+    if "elevations_deg" in overrides:
+        overrides["elevations_deg"] = tuple(overrides["elevations_deg"])
+    plan = CaptureOptions(**overrides)
+    return replace(plan, camera=replace(plan.camera, **camera)).check()
 
 
 def look_at(centre_cam: np.ndarray, target: np.ndarray, up=UP, roll_deg: float = 0.0) -> np.ndarray:
@@ -104,7 +66,7 @@ def views_per_ring(views: int, rings: int) -> list[int]:
     return [base + (1 if i < extra else 0) for i in range(rings)]
 
 
-def plan_cameras(plan: TurntablePlan, centre, name_format: str = "photo_{:03d}.jpg") -> tuple[list[Camera], list[dict]]:
+def plan_cameras(plan: CaptureOptions, centre, name_format: str = "photo_{:03d}.jpg") -> tuple[list[Camera], list[dict]]:
     """Cameras (world = mesh frame, +z up) of one capture session around ``centre``.
 
     Returns the cameras and, per view, what a photographer's log would say (ring, nominal and

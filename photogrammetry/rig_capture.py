@@ -54,6 +54,7 @@ import numpy as np
 
 from photogrammetry import rig as rigmod
 from photogrammetry.cameras import save_cameras_json
+from photogrammetry.options import CAPTURE_BACKGROUNDS, SCENE_BACKGROUNDS, SHEET_BACKGROUNDS, CaptureOptions
 from photogrammetry.photos import write_jpeg_with_exif
 from straw3d import atomic
 from straw3d.berries.asset import obj_side_files
@@ -64,8 +65,8 @@ from straw3d.processes import run_blender_script
 
 log = logging.getLogger(__name__)
 
-BACKGROUNDS = {"white": 242.0, "black": 14.0}
-SCENE_BACKGROUNDS = ("table", "clutter")
+# The sheet's grey level, per plain background (photogrammetry/options.py names them).
+BACKGROUNDS = dict(zip(SHEET_BACKGROUNDS, (242.0, 14.0)))
 SUN = {"strength": 3.5, "color": [1.0, 0.97, 0.92], "angle_deg": 0.53}
 SKY = {"color": [0.85, 0.9, 1.0], "strength": 0.9}
 
@@ -270,7 +271,7 @@ def copy_mesh(mesh_path: Path, dest: Path) -> str:
     return mesh_path.name
 
 
-def capture(mesh_path, out_dir, plan: rigmod.TurntablePlan | None = None, background: str = "white",
+def capture(mesh_path, out_dir, plan: CaptureOptions | None = None, background: str = "white",
             samples: int = 24, threads: int | None = None, overwrite: bool = False, device: str = "cpu",
             timeout_s: float | None = None, photos: list[str] | None = None, board=None,
             distortion=None) -> dict:
@@ -284,8 +285,8 @@ def capture(mesh_path, out_dir, plan: rigmod.TurntablePlan | None = None, backgr
     mesh_path = Path(mesh_path)
     plan = (plan or rigmod.default_plan()).check()
     lens = rigmod.check_distortion(distortion)
-    if background not in BACKGROUNDS and background not in SCENE_BACKGROUNDS:
-        raise InputError(None, f"background must be one of {sorted(BACKGROUNDS) + list(SCENE_BACKGROUNDS)}, got "
+    if background not in CAPTURE_BACKGROUNDS:
+        raise InputError(None, f"background must be one of {list(CAPTURE_BACKGROUNDS)}, got "
                          f"{background!r}", field="background")
     in_scene = background in SCENE_BACKGROUNDS
     out_dir = Path(out_dir)

@@ -75,9 +75,10 @@ def interval(lo, hi, default=dataclasses.MISSING, *, integer=False):
     return _field(Check("interval", lo, hi, integer=integer), default)
 
 
-def vector(n, lo, hi, default=dataclasses.MISSING, *, integer=False, what="", optional=False):
-    """``n`` numbers in [lo, hi]; ``what`` says how the expected value reads (``[r, g, b] ...``)."""
-    return _field(Check("vector", lo, hi, integer=integer, n=n, what=what, optional=optional), default)
+def vector(n, lo, hi, default=dataclasses.MISSING, *, integer=False, what="", optional=False, help=""):
+    """``n`` numbers in [lo, hi] (``n`` 0: one or more, a list such as a capture's camera heights);
+    ``what`` says how the expected value reads (``[r, g, b] ...``)."""
+    return _field(Check("vector", lo, hi, integer=integer, n=n, what=what, optional=optional, help=help), default)
 
 
 def flag(default=dataclasses.MISSING, *, only_with=None, help=""):
@@ -175,8 +176,9 @@ def _problem(c: Check, v, obj) -> str | None:
         bad = next((b for b in (_number_problem(c, x) for x in v) if b), None)
         return bad or (f"low {v[0]} is above high {v[1]}" if v[0] > v[1] else None)
     if c.kind == "vector":
-        what = c.what or f"{c.n} numbers in [{_num(c.lo)}, {_num(c.hi)}]"
-        if not (isinstance(v, (list, tuple)) and len(v) == c.n) or any(_number_problem(c, x) for x in v):
+        what = c.what or f"{c.n or 'one or more'} numbers in [{_num(c.lo)}, {_num(c.hi)}]"
+        if not (isinstance(v, (list, tuple)) and (len(v) == c.n if c.n else len(v) >= 1)) or any(
+                _number_problem(c, x) for x in v):
             return f"expected {what}, got {v!r}"
         return None
     raise ValueError(f"unknown check kind {c.kind!r}")
@@ -409,6 +411,13 @@ def set_fields(obj) -> dict:
         if v != default_of(type(obj), f.name):
             out[f.name] = str(v) if isinstance(v, Path) else v
     return out
+
+
+def section_checks(cls, name: str) -> dict:
+    """The checks the dataclass ``cls``'s section field ``name`` declares for the fields of the
+    dataclass it holds (``section(Rig, fields=...)``): {field: Check}."""
+    f = {f.name: f for f in dataclasses.fields(cls)}[name]
+    return dict(f.metadata.get(_FIELDS, {}))
 
 
 def default_of(cls, name: str):

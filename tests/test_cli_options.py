@@ -161,3 +161,84 @@ def test_the_crop_is_declared_once_for_renders_and_imported_photos(tmp_path):
                      ({"margin": -0.01}, "--margin"), ({"margin": 1.01}, "--margin")):
         with pytest.raises(InputError, match=rf"^{flag}: .* is out of range"):
             import_annotations([tmp_path / "none.json"], "labelme", "2", "3", tmp_path / "out", **kw)
+
+
+def test_capture_flags_are_the_session_and_its_cameras_declarations():
+    """``straw3d capture``'s flags are CaptureOptions' fields and its camera's (a geometry Rig,
+    whose checks straw3d/camera_settings.py declares once, for render.camera too); parsed flags
+    give the declared session, a flag's value lands in the camera. Mutants rejected:
+    ``options_from_args`` dropping the dotted (camera) fields (``--focal-mm 100`` lost);
+    ``add_section_options`` without the list type (``--elevations 5,40`` a string)."""
+    from photogrammetry.options import CaptureOptions
+    from straw3d.commands.options_cli import options_from_args
+    from straw3d.commands.photogrammetry import _capture_fields
+    from straw3d.config_file import section_checks
+    from straw3d.render.config import RenderConfig
+
+    actions = {a.dest: a for a in _subparser("capture")._actions}
+    own = {"help", "mesh", "out", "size", "background", "samples", "threads", "device", "board", "distortion",
+           "overwrite"}
+    checks = section_checks(CaptureOptions, "camera")
+    assert checks == section_checks(RenderConfig, "camera")  # one declaration of the rig's ranges
+    camera = {f"camera.{k}" for k in checks if k not in ("width_px", "height_px")}  # those two: --size
+    assert set(actions) - own == set(settings_of(CaptureOptions)) | camera == set(_capture_fields())
+    held = default_of(CaptureOptions, "camera")
+    for dest in set(settings_of(CaptureOptions)) | camera:
+        head, _, rest = dest.partition(".")
+        c, default = (checks[rest], getattr(held, rest)) if rest else (check_of(CaptureOptions, dest),
+                                                                       default_of(CaptureOptions, dest))
+        assert c.help and actions[dest].help == help_text(c, default), dest
+        assert actions[dest].default == default, dest
+    assert actions["camera.distance_m"].option_strings == ["--distance"]
+    assert actions["elevations_deg"].option_strings == ["--elevations"]
+    assert actions["size"].default == (held.width_px, held.height_px)
+
+    args = build_parser().parse_args(["capture", "m.obj", "--out", "o"])
+    assert options_from_args(CaptureOptions, args, _capture_fields()) == CaptureOptions()
+    args = build_parser().parse_args(["capture", "m.obj", "--out", "o", "--focal-mm", "100", "--elevations", "5,40",
+                                      "--distance", "0.5", "--views", "12"])
+    opt = options_from_args(CaptureOptions, args, _capture_fields())
+    assert (opt.camera.focal_mm, opt.distance_m, opt.elevations_deg, opt.views) == (100.0, 0.5, (5.0, 40.0), 12)
+    assert opt.camera.sensor_width_mm == held.sensor_width_mm and opt.check() is opt
+
+
+def test_capture_session_ranges_at_both_ends_before_a_photo(tmp_path, capsys):
+    """Each numeric setting of a session (its camera's too) at both declared ends: the end accepted,
+    one step beyond refused by name; a portrait image and an empty ring list are refused; the
+    command refuses before the mesh is read."""
+    from photogrammetry.options import CaptureOptions
+    from straw3d.cli import main
+    from straw3d.config_file import section_checks
+
+    base = CaptureOptions()
+    cases = [(n, check_of(CaptureOptions, n), None) for n in settings_of(CaptureOptions)
+             if check_of(CaptureOptions, n).kind == "number"]
+    cases += [(n, c, "camera") for n, c in section_checks(CaptureOptions, "camera").items()]
+    assert len(cases) == 12
+    for name, c, sec in cases:
+        step = 1 if c.integer else 1e-6
+        for end, beyond in ((c.lo, c.lo - step), (c.hi, c.hi + step)):
+            if sec is None:
+                mk = lambda v: dataclasses.replace(base, **{name: v})  # noqa: E731
+            else:  # the other side at its own end keeps the image landscape
+                size = {"width_px": lambda v: {"width_px": v, "height_px": int(c.lo)},
+                        "height_px": lambda v: {"width_px": int(c.hi), "height_px": v}}
+                mk = lambda v, n=name: dataclasses.replace(base, camera=dataclasses.replace(  # noqa: E731
+                    base.camera, **(size[n](v) if n in size else {n: v})))
+            cast = int if c.integer else float
+            if abs(end) != float("inf"):
+                mk(cast(end)).check()
+                with pytest.raises(InputError, match=name):
+                    mk(cast(beyond)).check()
+    for bad, what in (({"elevations_deg": ()}, "elevations_deg"), ({"elevations_deg": (10.0, 80.5)}, "elevations_deg")):
+        with pytest.raises(InputError, match=what):
+            dataclasses.replace(base, **bad).check()
+    validate(dataclasses.replace(base, elevations_deg=(-80.0, 80.0)), None)
+    with pytest.raises(InputError, match="landscape"):
+        dataclasses.replace(base, camera=dataclasses.replace(base.camera, width_px=480, height_px=640)).check()
+    out = tmp_path / "photos"
+    assert main(["capture", str(tmp_path / "no-mesh.obj"), "--out", str(out), "--views", "2"]) != 0
+    err = capsys.readouterr().err
+    assert "views" in err and "out of range" in err and "Traceback" not in err and not out.exists()
+    assert main(["capture", str(tmp_path / "no-mesh.obj"), "--out", str(out), "--size", "480x640"]) != 0
+    assert "landscape" in capsys.readouterr().err and not out.exists()

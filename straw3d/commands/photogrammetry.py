@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from straw3d.commands.options_cli import add_options, options_from_args
+from photogrammetry.options import CAPTURE_BACKGROUNDS, CaptureOptions
+from straw3d.commands.options_cli import add_options, add_section_options, options_from_args
+from straw3d.config_file import default_of
 from straw3d.processes import BLENDER_DEVICES
 
 # add-berry's flags: AddBerryOptions' fields (photogrammetry/options.py declares each one's type,
@@ -12,6 +14,10 @@ from straw3d.processes import BLENDER_DEVICES
 ADD_BERRY_FLAGS = {"dense_method": "--dense", "target_faces": "--faces", "num_threads": "--threads"}
 ADD_BERRY_METAVARS = {"board": "SPEC|FILE.yaml", "top": "PHOTO:U,V|X,Y,Z", "tip": "PHOTO:U,V|X,Y,Z",
                       "keep_work": "DIR"}
+
+
+# capture's flags: CaptureOptions' fields and its camera's (a Rig, straw3d/camera_settings.py).
+CAPTURE_FLAGS = {"elevations_deg": "--elevations", "distance_m": "--distance"}
 
 
 def _add_berry_fields() -> list[str]:
@@ -54,17 +60,16 @@ def register(subparsers) -> None:
                     "ground_truth/cameras.json (K, R, t, OpenCV) and the true mesh.")
     c.add_argument("mesh", help="textured mesh in metres (e.g. samples/ycb_012_strawberry/textured.obj)")
     c.add_argument("--out", required=True, help="photo folder to create")
-    c.add_argument("--views", type=int, default=80)
-    c.add_argument("--size", type=_size, default=(1024, 768), help="WIDTHxHEIGHT (default 1024x768)")
-    c.add_argument("--elevations", type=_floats, default=(10.0, 30.0, 50.0),
-                   help="camera heights in degrees above the turntable (default 10,30,50)")
-    c.add_argument("--distance", type=float, default=0.30, help="camera distance, metres")
-    c.add_argument("--background", default="white", choices=["white", "black", "table", "clutter"],
+    add_options(c, CaptureOptions, flags=CAPTURE_FLAGS, metavars={"elevations_deg": "DEG,DEG,..."})
+    camera = default_of(CaptureOptions, "camera")
+    c.add_argument("--size", type=_size, default=(camera.width_px, camera.height_px),
+                   help=f"WIDTHxHEIGHT, px, landscape (default {camera.width_px}x{camera.height_px})")
+    add_section_options(c, CaptureOptions, "camera", flags=CAPTURE_FLAGS, skip=("width_px", "height_px"))
+    c.add_argument("--background", default="white", choices=list(CAPTURE_BACKGROUNDS),
                    help="white|black: a plain sheet (default white); table: the picks on a turntable on a wooden "
                         "table; clutter: the table plus boxes and a textured wall (table and clutter also write "
                         "ground_truth/silhouettes/)")
     c.add_argument("--samples", type=int, default=24, help="Cycles samples per pixel")
-    c.add_argument("--seed", type=int, default=0, help="seed of the turntable jitter (recorded)")
     c.add_argument("--threads", type=int, default=0, help="Blender threads (0: all)")
     c.add_argument("--device", default="cpu", choices=BLENDER_DEVICES)
     c.add_argument("--board", default=None, metavar="SPEC",
@@ -91,12 +96,21 @@ def register(subparsers) -> None:
     a.set_defaults(func=_add_berry)
 
 
-def _capture(args) -> int:
-    from photogrammetry.rig_capture import capture
-    from photogrammetry.rig import default_plan
+def _capture_fields() -> list[str]:
+    from straw3d.config_file import section_checks, settings_of
 
-    plan = default_plan(views=args.views, width=args.size[0], height=args.size[1],
-                        elevations_deg=tuple(args.elevations), distance_m=args.distance, seed=args.seed)
+    return settings_of(CaptureOptions) + [f"camera.{k}" for k in section_checks(CaptureOptions, "camera")
+                                          if k not in ("width_px", "height_px")]
+
+
+def _capture(args) -> int:
+    import dataclasses
+
+    from photogrammetry.rig_capture import capture
+
+    plan = options_from_args(CaptureOptions, args, _capture_fields())
+    plan = dataclasses.replace(plan, camera=dataclasses.replace(plan.camera, width_px=args.size[0],
+                                                                height_px=args.size[1])).check()
     from photogrammetry.board import parse_board
 
     s = capture(args.mesh, args.out, plan, background=args.background, samples=args.samples,

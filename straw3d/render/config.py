@@ -10,6 +10,7 @@ import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 
+from straw3d.camera_settings import RIG_CHECKS
 from straw3d.config_file import choice, flag, interval, load, read_config_file, rng, section, text, vector
 from straw3d.dataset.importers.options import crop_margin_setting, crop_size_setting
 from straw3d.geometry.camera import Rig
@@ -52,12 +53,6 @@ class ViewsConfig:
     elevation_deg: list[float] = interval(-90.0, 90.0, [-30.0, 30.0])
     azimuth_deg: list[float] = interval(-180.0, 180.0, [-180.0, 180.0])
     roll_deg: list[float] = interval(-180.0, 180.0, [-10.0, 10.0])
-
-
-# The physical rig the crops are cut from (the paper: Olympus E-50, 45 mm, ~30 cm) is the
-# geometry's Rig (geometry imports no config code); what a config may set it to is declared here.
-_RIG_CHECKS = dict(focal_mm=rng(1.0, 2000.0), sensor_width_mm=rng(1.0, 100.0), width_px=rng(16, 100000, integer=True),
-                   height_px=rng(16, 100000, integer=True), distance_m=rng(0.02, 10.0))
 
 
 @dataclass
@@ -231,7 +226,8 @@ class RenderConfig:
     theta: ThetaGrid = section(ThetaGrid)
     n_phi: int = rng(1, 360, 7, integer=True)
     views: ViewsConfig = section(ViewsConfig)  # grid (default) or field views (docs/render.md)
-    camera: Rig = section(Rig, fields=_RIG_CHECKS)  # the paper's rig by default
+    # The physical rig the crops are cut from: the paper's (Olympus E-50, 45 mm, ~30 cm) by default.
+    camera: Rig = section(Rig, fields=RIG_CHECKS)
     crop_margin: float = crop_margin_setting()  # fraction of the berry's projected extent left free on each side
     samples: int = rng(1, 65536, 4, integer=True)
     max_bounces: int = rng(0, 1024, 3, integer=True)
