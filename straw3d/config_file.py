@@ -90,10 +90,10 @@ def text(default=dataclasses.MISSING, *, optional=False, what="a string", only_w
     return _field(Check("text", optional=optional, what=what, only_with=only_with, help=help), default)
 
 
-def folder(default=dataclasses.MISSING, *, optional=False, what="a folder", exists=False):
+def folder(default=dataclasses.MISSING, *, optional=False, what="a folder", exists=False, help=""):
     """A path (read as a ``Path``, ``~`` expanded); ``exists``: it must be a directory; ``what``
     names it in the message when it is missing."""
-    return _field(Check("folder", optional=optional, what=what, exists=exists), default)
+    return _field(Check("folder", optional=optional, what=what, exists=exists, help=help), default)
 
 
 def mapping(*, what="a mapping"):

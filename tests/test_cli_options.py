@@ -242,3 +242,45 @@ def test_capture_session_ranges_at_both_ends_before_a_photo(tmp_path, capsys):
     assert "views" in err and "out of range" in err and "Traceback" not in err and not out.exists()
     assert main(["capture", str(tmp_path / "no-mesh.obj"), "--out", str(out), "--size", "480x640"]) != 0
     assert "landscape" in capsys.readouterr().err and not out.exists()
+
+
+@pytest.mark.parametrize("command", ["build", "render", "demo"])
+def test_flags_over_a_config_are_the_declared_settings(command):
+    """``build``'s --workers, --executor, ... and ``render``/``demo``'s --seed and --device override a
+    config file's settings: type, choices and help from the declarations (BuildConfig,
+    Straw3DConfig, RenderConfig), default None so that the file's value stands. Mutant rejected:
+    ``add_overrides`` keeping the declared default (``--workers`` would then replace the file's 4
+    with 1)."""
+    from straw3d.commands.pipeline import BUILD_FLAGS
+    from straw3d.pipeline.config import BuildConfig, Straw3DConfig
+    from straw3d.render.config import RenderConfig
+
+    owners = {"seed": Straw3DConfig} | ({n: BuildConfig for n in BUILD_FLAGS} if command == "build"
+                                        else {"device": RenderConfig})
+    actions = {a.dest: a for a in _subparser(command)._actions}
+    assert set(owners) <= set(actions)
+    for name, cls in owners.items():
+        a, c, default = actions[name], check_of(cls, name), default_of(cls, name)
+        assert c.help and a.help == help_text(c, default, override=True), name
+        assert a.default is None, name
+        if c.kind == "choice":
+            assert list(a.choices) == list(c.options), name
+        if c.kind == "number":
+            assert a.type is (int if c.integer else float), name
+    assert "device" not in {a.dest for a in _subparser("build")._actions}  # a build's device is the config's
+
+
+def test_build_flags_override_the_file_and_are_checked_as_it_is(tmp_path, capsys):
+    from straw3d.cli import main
+    from straw3d.pipeline.config import BuildConfig
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(f"build:\n  berries: {tmp_path / 'b'}\n  out: {tmp_path / 'd'}\n  workers: 4\n")
+    assert BuildConfig.from_yaml(cfg, **{"workers": None}).workers == 4  # a flag not given: the file's
+    assert BuildConfig.from_yaml(cfg, **{"workers": 2}).workers == 2
+    args = build_parser().parse_args(["build", "--config", str(cfg)])
+    assert args.workers is None and args.executor is None and args.shared_fs is None
+    assert main(["build", "--config", str(cfg), "--workers", "0"]) != 0
+    err = capsys.readouterr().err
+    assert "workers" in err and "out of range [1, 4096]" in err and "Traceback" not in err
+    assert not (tmp_path / "d").exists()

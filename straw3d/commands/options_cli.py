@@ -14,8 +14,9 @@ import dataclasses
 from straw3d.config_file import check_of, default_of, section_checks, settings_of
 
 
-def help_text(check, default) -> str | None:
-    """A flag's help: the declaration's, with the default and the range it declares."""
+def help_text(check, default, override: bool = False) -> str | None:
+    """A flag's help: the declaration's, with the default and the range it declares (``override``:
+    a flag over a config file's value, whose default is the config's)."""
     if not check.help:
         return None
     notes = []
@@ -24,10 +25,12 @@ def help_text(check, default) -> str | None:
         notes.append(f"{'(' if check.lo_open else '['}{lo}, {hi}]")
     if check.kind == "vector":
         notes.append(f"each in [{check.lo:g}, {check.hi:g}]")
-    if isinstance(default, (list, tuple)):
-        notes.append("default " + ",".join(f"{x:g}" for x in default))
+    shown = ",".join(f"{x:g}" for x in default) if isinstance(default, (list, tuple)) else default
+    if override:
+        notes.append("default: the config's" + ("" if default in (None, "") or check.kind == "folder"
+                                                 else f", else {shown}"))
     elif check.kind != "flag" and default not in (None, ""):
-        notes.append(f"default {default}")
+        notes.append(f"default {shown}")
     return check.help + (f" ({'; '.join(notes)})" if notes else "")
 
 
@@ -41,9 +44,12 @@ def _numbers(integer: bool):
     return parse
 
 
-def _add_flag(parser, spelling: str, dest: str, c, default, metavar: str | None, where: str) -> None:
-    """One flag ``spelling`` setting ``dest`` as the check ``c`` and ``default`` declare it."""
-    kw = {"dest": dest, "help": help_text(c, default), "metavar": metavar or spelling.lstrip("-").upper().replace("-", "_")}
+def _add_flag(parser, spelling: str, dest: str, c, default, metavar: str | None, where: str,
+              override: bool = False) -> None:
+    """One flag ``spelling`` setting ``dest`` as the check ``c`` and ``default`` declare it;
+    ``override``: the flag overrides a config file's value, so it defaults to None (not given)."""
+    kw = {"dest": dest, "help": help_text(c, default, override),
+          "metavar": metavar or spelling.lstrip("-").upper().replace("-", "_")}
     if c.kind == "flag":
         kw["action"] = "store_false" if default else "store_true"
         kw.pop("metavar", None)
@@ -56,10 +62,12 @@ def _add_flag(parser, spelling: str, dest: str, c, default, metavar: str | None,
         kw.update(type=int if c.integer else float, default=default)
     elif c.kind == "vector":  # --elevations 10,30,50; the length is validate's to check
         kw.update(type=_numbers(c.integer), default=default)
-    elif c.kind == "text":
+    elif c.kind in ("text", "folder"):
         kw.update(default=default)
     else:
         raise TypeError(f"{where}: a {c.kind} setting has no flag form")
+    if override:
+        kw["default"] = None
     parser.add_argument(spelling, **kw)
 
 
@@ -79,6 +87,20 @@ def add_options(parser: argparse.ArgumentParser, cls, flags: dict | None = None,
         c, default = check_of(cls, name), default_of(cls, name)
         spelling = _spelling(name, c, default, flags)
         _add_flag(parser, spelling, name, c, default, metavars.get(name), f"{cls.__name__}.{name}")
+        out[name] = spelling
+    return out
+
+
+def add_overrides(parser: argparse.ArgumentParser, cls, names, flags: dict | None = None) -> dict:
+    """Flags over a config file's settings ``names`` of ``cls`` (``straw3d build --workers 2``):
+    type, choices and help from the declarations, default None (the file's value stands; the
+    declaration checks the value with the file's). Returns {field name: flag}."""
+    flags = flags or {}
+    out = {}
+    for name in names:
+        c, default = check_of(cls, name), default_of(cls, name)
+        spelling = flags.get(name) or f"--{name.replace('_', '-')}"
+        _add_flag(parser, spelling, name, c, default, None, f"{cls.__name__}.{name}", override=True)
         out[name] = spelling
     return out
 

@@ -7,6 +7,10 @@ import sys
 from straw3d.errors import InputError
 
 
+# The build: section's settings a command line may override (pipeline/config.py declares each).
+BUILD_FLAGS = ("berries", "out", "photos", "workers", "executor", "address", "shared_fs", "retries", "timeout_s")
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "build", help="reconstruct, render, shard, verify and document a dataset (incremental, resumable)",
@@ -14,18 +18,11 @@ def register(subparsers) -> None:
                     "berries whose inputs changed are rendered, then manifest, verify and dataset card. "
                     "Give --config, or --berries and --out (command-line values override the config).")
     p.add_argument("--config", help="a Straw3D config (configs/straw3d.yaml): seed, render and build sections")
-    p.add_argument("--berries", help="folder of berry assets (reconstructed assets are added here)")
-    p.add_argument("--out", help="the dataset folder")
-    p.add_argument("--photos", help="folder with one sub-folder of photos per berry")
-    p.add_argument("--workers", type=int, help="berries in flight at once (default: config, else 1)")
-    p.add_argument("--executor", choices=("local", "ray"), help="local worker processes (default) or Ray tasks")
-    p.add_argument("--address", help="Ray cluster address (default: a private local Ray instance)")
-    p.add_argument("--shared-fs", action="store_true", default=None, dest="shared_fs",
-                   help="ray: every node sees the berries and dataset folders at the same path, so jobs "
-                        "read and write them in place (default: each job's files travel with it)")
-    p.add_argument("--seed", type=int, help="dataset seed")
-    p.add_argument("--retries", type=int, help="extra attempts for a failed berry (default 1)")
-    p.add_argument("--timeout", type=float, dest="timeout_s", help="seconds one berry's job may take")
+    from straw3d.commands.options_cli import add_overrides
+    from straw3d.pipeline.config import BuildConfig, Straw3DConfig
+
+    add_overrides(p, BuildConfig, BUILD_FLAGS, flags={"timeout_s": "--timeout"})
+    add_overrides(p, Straw3DConfig, ["seed"])
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--set", nargs="+", default=[], metavar="SECTION.KEY=VALUE",
                    help="change a config setting for this build, e.g. --set render.lighting.randomise=false "
@@ -38,8 +35,7 @@ def run_build(args) -> int:
     from straw3d.pipeline.build import build_dataset
     from straw3d.pipeline.config import BuildConfig
 
-    overrides = {k: getattr(args, k) for k in ("berries", "out", "photos", "workers", "executor", "address",
-                                               "shared_fs", "seed", "retries", "timeout_s")}
+    overrides = {k: getattr(args, k) for k in (*BUILD_FLAGS, "seed")}
     if (args.address or args.shared_fs) and not args.executor:
         overrides["executor"] = "ray"
     if args.config:

@@ -9,13 +9,22 @@ import time
 from pathlib import Path
 
 from straw3d import REPO_ROOT
-from straw3d.processes import BLENDER_DEVICES
 
 DEFAULT_CONFIG = REPO_ROOT / "configs" / "straw3d.yaml"
 DEMO_MESH = REPO_ROOT / "samples" / "ycb_012_strawberry" / "textured.obj"
 DEMO_ID = "ycb_012"
 DEMO_ATTRIBUTION = ("YCB Object and Model Set, object 012 (strawberry), CC BY 4.0; "
                     "B. Calli et al., 'The YCB object and model set', 2015")
+
+
+def _seed_and_device(p) -> None:
+    """--seed and --device over the config's (pipeline/config.py and render/config.py declare them)."""
+    from straw3d.commands.options_cli import add_overrides
+    from straw3d.pipeline.config import Straw3DConfig
+    from straw3d.render.config import RenderConfig
+
+    add_overrides(p, Straw3DConfig, ["seed"])
+    add_overrides(p, RenderConfig, ["device"])
 
 
 def register(subparsers) -> None:
@@ -28,8 +37,7 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, metavar="DATASET_DIR")
     p.add_argument("--config", help=f"Straw3D config file, read as `straw3d build` reads it (seed, render, build; "
                                     f"default {DEFAULT_CONFIG.name} when present, else built-in defaults)")
-    p.add_argument("--seed", type=int, help="dataset seed (default: the config's seed, else 0)")
-    p.add_argument("--device", choices=BLENDER_DEVICES, help="Cycles device (default: the config's)")
+    _seed_and_device(p)
     p.add_argument("--views", help="render only these view indices, e.g. 0,5,40 (a quick look)")
     p.add_argument("--overwrite", action="store_true", help="replace DATASET_DIR if it exists")
     _set_option(p)
@@ -41,8 +49,7 @@ def register(subparsers) -> None:
                     "render its views with configs/straw3d.yaml, verify, and print where everything is.")
     d.add_argument("--out", required=True, metavar="DIR", help="output folder (replaced if it exists)")
     d.add_argument("--config", help=f"config file (default {DEFAULT_CONFIG.relative_to(REPO_ROOT)})")
-    d.add_argument("--seed", type=int)
-    d.add_argument("--device", choices=BLENDER_DEVICES)
+    _seed_and_device(d)
     d.add_argument("--views", help="only these view indices (default: all)")
     _set_option(d)
     d.set_defaults(func=_demo)

@@ -64,16 +64,21 @@ class BuildConfig:
     """The ``build:`` section; ``seed``, ``render`` and ``source`` are those of the
     :class:`Straw3DConfig` it is read from (one place holds them)."""
 
-    berries: Path = folder(what="the folder of berry assets")
-    out: Path = folder(what="the dataset folder")
+    berries: Path = folder(what="the folder of berry assets", help=(
+        "folder of berry assets (reconstructed assets are added here)"))
+    out: Path = folder(what="the dataset folder", help="the dataset folder")
     photos: Path | None = folder(None, optional=True, exists=True,
-                                 what="photos folder (expected one sub-folder of photos per berry)")
-    executor: str = choice(EXECUTORS, "local")
-    address: str | None = text(None, optional=True, what="a Ray address", only_with=("executor", "ray"))
-    shared_fs: bool = flag(False, only_with=("executor", "ray"))
-    workers: int = rng(1, 4096, 1, integer=True)
-    retries: int = rng(0, 10, 1, integer=True)
-    timeout_s: float = rng(0.0, 1e9, 3600.0, lo_open=True)
+                                 what="photos folder (expected one sub-folder of photos per berry)",
+                                 help="folder with one sub-folder of photos per berry")
+    executor: str = choice(EXECUTORS, "local", help="local worker processes or Ray tasks")
+    address: str | None = text(None, optional=True, what="a Ray address", only_with=("executor", "ray"),
+                               help="Ray cluster address (none: a private local Ray instance)")
+    shared_fs: bool = flag(False, only_with=("executor", "ray"), help=(
+        "ray: every node sees the berries and dataset folders at the same path, so jobs read and write them in "
+        "place (otherwise each job's files travel with it)"))
+    workers: int = rng(1, 4096, 1, integer=True, help="berries in flight at once")
+    retries: int = rng(0, 10, 1, integer=True, help="extra attempts for a failed berry")
+    timeout_s: float = rng(0.0, 1e9, 3600.0, lo_open=True, help="seconds one berry's job may take")
     synthetic: SyntheticConfig | None = section(optional=True)
     # photogrammetry.options.ReconstructConfig: add_berry's settings for every photo set, and one
     # berry's inputs (top, tip, keep_work, ...) under berries.<id>; checked when the file is read
@@ -127,7 +132,7 @@ class Straw3DConfig:
     """A Straw3D config file: one dataset and the models trained on it, read once, every field
     checked by straw3d.config_file.validate."""
 
-    seed: int = rng(*SEED_RANGE, 0, integer=True)  # the dataset seed every per-view seed is derived from
+    seed: int = rng(*SEED_RANGE, 0, integer=True, help="dataset seed (every per-view seed is derived from it)")
     render: RenderConfig = section(RenderConfig)
     build: BuildConfig | None = section(optional=True)
     train: TrainConfig = section(TrainConfig)

@@ -260,7 +260,7 @@ class RenderConfig:
     crop_jitter: CropJitterConfig = section(CropJitterConfig)
     sensor: SensorConfig = section(SensorConfig)
     backdrop: BackdropConfig = section(BackdropConfig)  # what is behind the berry (default: the flat colour)
-    device: str = choice(BLENDER_DEVICES, "auto")
+    device: str = choice(BLENDER_DEVICES, "auto", help="Cycles device (auto: a GPU when Blender finds one)")
     threads: int = rng(0, 1024, 0, integer=True)  # 0: Blender picks (all cores)
     worker_timeout_s: float = rng(1.0, 1e6, 1800.0)
 
