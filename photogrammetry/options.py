@@ -25,6 +25,8 @@ from straw3d.seeds import SEED_RANGE
 SHEET_BACKGROUNDS = ("white", "black")
 SCENE_BACKGROUNDS = ("table", "clutter")
 CAPTURE_BACKGROUNDS = SHEET_BACKGROUNDS + SCENE_BACKGROUNDS
+# How the camera goes round the fruit (photogrammetry/rig.py: plan_cameras).
+TRAJECTORIES = ("turntable", "handheld")
 # What add-berry takes: "scene" segments from the SfM sparse points (photogrammetry/scene_masks.py).
 ADD_BERRY_BACKGROUNDS = ("auto", "white", "black", "scene")
 INTRINSICS = ("auto", "fixed", "refine")
@@ -89,6 +91,10 @@ class AddBerryOptions:
     sfm: SfmOptions = section(SfmOptions)  # photogrammetry.sfm.SfmOptions: each field declares its check
 
 
+ADDED_LATER = ("trajectory", "arc_deg", "handheld_distance_jitter", "aim_jitter_deg", "motion_blur_px",
+               "exposure_jitter", "jpeg_quality")
+
+
 @dataclass(frozen=True)
 class CaptureOptions:
     """A virtual turntable session (``straw3d capture``; photogrammetry.rig.plan_cameras): the
@@ -106,7 +112,20 @@ class CaptureOptions:
     elevation_jitter_deg: float = rng(0.0, 10.0, 1.0, help="std of each ring's height error, degrees")
     distance_jitter_m: float = rng(0.0, 0.05, 0.003, help="std of each ring's distance error, metres")
     roll_jitter_deg: float = rng(0.0, 10.0, 1.0, help="std of each ring's camera roll, degrees")
-    seed: int = rng(*SEED_RANGE, 0, integer=True, help="seed of the turntable jitter (recorded)")
+    trajectory: str = choice(TRAJECTORIES, "turntable", help=(
+        "turntable: a ring of photos at each elevation about the turntable axis (the paper's rig); handheld: a "
+        "photographer walking an arc round the fruit, the height wandering between the lowest and highest "
+        "elevation, the distance about --distance, each photo aimed and rolled by hand"))
+    arc_deg: float = rng(30.0, 360.0, 360.0, help="handheld: the arc walked round the fruit, degrees")
+    handheld_distance_jitter: float = rng(0.0, 0.5, 0.15, help=(
+        "handheld: how far the distance wanders, as a fraction of the camera distance"))
+    aim_jitter_deg: float = rng(0.0, 10.0, 1.5, help="handheld: std of each photo's aim off the fruit, degrees")
+    motion_blur_px: float = rng(0.0, 30.0, 0.0, help=(
+        "longest motion blur of a photo, px: each photo draws a length up to this and a direction"))
+    exposure_jitter: float = rng(0.0, 1.0, 0.0, help=(
+        "auto-exposure: std of each photo's exposure change, in stops (0.2: a gain of about 0.87 to 1.15)"))
+    jpeg_quality: int = rng(30, 100, 92, integer=True, help="JPEG quality of the photos")
+    seed: int = rng(*SEED_RANGE, 0, integer=True, help="seed of the session's jitter (recorded)")
 
     def check(self) -> "CaptureOptions":
         """The declared ranges, then what no single field can say: a landscape image."""
@@ -153,7 +172,10 @@ class CaptureOptions:
                 "focal_mm": self.focal_mm, "sensor_width_mm": self.sensor_width_mm,
                 "azimuth_jitter": self.azimuth_jitter, "axis_offset_m": self.axis_offset_m,
                 "elevation_jitter_deg": self.elevation_jitter_deg, "distance_jitter_m": self.distance_jitter_m,
-                "roll_jitter_deg": self.roll_jitter_deg, "seed": self.seed}
+                "roll_jitter_deg": self.roll_jitter_deg, "seed": self.seed,
+                # settings added later, recorded where they are not at their defaults (the truth of a
+                # capture made without them stays as it was)
+                **{k: v for k, v in set_fields(self).items() if k in ADDED_LATER}}
 
 
 # A build reconstructs many photo sets with one ``build.reconstruct`` section: these fields are

@@ -25,6 +25,7 @@ from photogrammetry.cameras import Camera
 from photogrammetry.options import CaptureOptions
 from straw3d.errors import InputError
 from straw3d.geometry.camera import intrinsics
+from straw3d.geometry.rotations import rot_x, rot_y, rotation_angle_deg
 
 UP = np.array([0.0, 0.0, 1.0])
 
@@ -73,6 +74,8 @@ def plan_cameras(plan: CaptureOptions, centre, name_format: str = "photo_{:03d}.
     actual turntable angle), which the capture records as ground truth.
     """
     plan.check()
+    if plan.trajectory == "handheld":
+        return _handheld_cameras(plan, np.asarray(centre, dtype=float), name_format)
     rng = np.random.default_rng(plan.seed)
     centre = np.asarray(centre, dtype=float)
     # Turntable axis: vertical, through a point a few mm from the berry's centre.
@@ -103,6 +106,44 @@ def plan_cameras(plan: CaptureOptions, centre, name_format: str = "photo_{:03d}.
                         "turntable_nominal_deg": float(nominal % 360.0), "turntable_deg": float(turn % 360.0),
                         "distance_m": float(dist)})
             index += 1
+    return cams, log
+
+
+def _wander(rng: np.random.Generator, s: np.ndarray) -> np.ndarray:
+    """A smooth path in [-1, 1] over ``s`` in [0, 1]: two slow sines of random phase (how a hand's
+    height and distance drift over a walk round the fruit, not a per-photo jump)."""
+    p1, p2 = rng.uniform(0.0, 2.0 * np.pi, 2)
+    return 0.6 * np.sin(2.0 * np.pi * 1.0 * s + p1) + 0.4 * np.sin(2.0 * np.pi * 2.5 * s + p2)
+
+
+def _handheld_cameras(plan: CaptureOptions, centre: np.ndarray, name_format: str):
+    """A photographer walking ``arc_deg`` round the fruit (which stays put): azimuth steps with the
+    turntable's jitter, the height wandering between the lowest and highest elevation (one
+    elevation: about it, by its jitter), the distance about ``distance_m`` by
+    ``handheld_distance_jitter``, and each photo's aim and roll off by hand."""
+    rng = np.random.default_rng(plan.seed)
+    n = plan.views
+    s = np.arange(n) / max(n - 1, 1)
+    lo, hi = min(plan.elevations_deg), max(plan.elevations_deg)
+    elev_deg = (lo + hi) / 2.0 + (hi - lo) / 2.0 * _wander(rng, s) + rng.normal(0.0, plan.elevation_jitter_deg, n)
+    dist = plan.distance_m * (1.0 + plan.handheld_distance_jitter * _wander(rng, s))
+    closed = plan.arc_deg >= 360.0
+    step = plan.arc_deg / (n if closed else max(n - 1, 1))
+    start = rng.uniform(0.0, 360.0)
+    az_deg = start + step * np.arange(n) + rng.normal(0.0, plan.azimuth_jitter * step, n)
+    roll = rng.normal(0.0, plan.roll_jitter_deg, n)
+    tilt = np.deg2rad(rng.normal(0.0, plan.aim_jitter_deg, (n, 2)))  # aimed by hand: about image x and y
+    K = intrinsics(plan.focal_px, (plan.width - 1) / 2.0, (plan.height - 1) / 2.0)
+    cams, log = [], []
+    for k in range(n):
+        e, a = np.deg2rad(elev_deg[k]), np.deg2rad(az_deg[k])
+        C = centre + dist[k] * np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+        off = rot_x(tilt[k, 0]) @ rot_y(tilt[k, 1])  # the optical axis this far off the fruit
+        R = off @ look_at(C, centre, roll_deg=roll[k])
+        cams.append(Camera(K=K, R=R, t=-R @ C, width=plan.width, height=plan.height, name=name_format.format(k)))
+        log.append({"name": cams[-1].name, "ring": 0, "elevation_deg": float(elev_deg[k]),
+                    "azimuth_deg": float(az_deg[k] % 360.0), "distance_m": float(dist[k]),
+                    "aim_off_deg": float(rotation_angle_deg(off)), "roll_deg": float(roll[k])})
     return cams, log
 
 

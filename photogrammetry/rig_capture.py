@@ -23,6 +23,11 @@ the sun is fixed in it too. Only these captures also write ``ground_truth/silhou
 name>.png`` (255 = berry, picks excluded: :func:`true_silhouette`), which the segmentation tests
 compare masks against; sheet captures are unchanged.
 
+A hand-held session (``plan.trajectory == "handheld"``, photogrammetry/rig.py) is planned by the
+rig; the fruit stays put, so the sun is fixed relative to it. ``plan.motion_blur_px`` and
+``plan.exposure_jitter`` blur and re-expose each photo (:func:`photo_effects`, their own seed)
+before the sensor noise; ``plan.jpeg_quality`` is the JPEG's.
+
 Optionally
 (``board=``, off by default) a ChArUco calibration board lies on the turntable under the fruit and
 turns with it; the picks then stand on it.
@@ -253,12 +258,51 @@ def background_image(width: int, height: int, level: float, rng: np.random.Gener
     return img[..., None] * tint
 
 
-def composite_photo(rgba: np.ndarray, background: str, rng: np.random.Generator, noise_sigma: float = 1.5) -> np.ndarray:
-    """Rendered RGBA (uint8) over the backdrop, plus sensor noise: the photo as the camera saw it."""
+def motion_kernel(length_px: float, angle_deg: float) -> np.ndarray | None:
+    """The blur of a camera moving ``length_px`` pixels along ``angle_deg`` during the exposure:
+    a straight segment, sampled densely and splatted bilinearly, normalised (None under a pixel:
+    no blur)."""
+    if length_px < 1.0:
+        return None
+    half = int(np.ceil(length_px / 2.0)) + 1
+    k = np.zeros((2 * half + 1, 2 * half + 1), np.float64)
+    a = np.deg2rad(angle_deg)
+    t = (np.arange(int(np.ceil(8 * length_px)) + 1) / np.ceil(8 * length_px) - 0.5) * length_px
+    x, y = half + t * np.cos(a), half + t * np.sin(a)
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = x - x0, y - y0
+    for dx, dy, w in ((0, 0, (1 - fx) * (1 - fy)), (1, 0, fx * (1 - fy)), (0, 1, (1 - fx) * fy), (1, 1, fx * fy)):
+        np.add.at(k, (y0 + dy, x0 + dx), w)
+    return (k / k.sum()).astype(np.float32)
+
+
+def photo_effects(plan: CaptureOptions, names: list[str]) -> list[dict]:
+    """Per photo, what the hand and the camera did (``motion_blur_px``, ``exposure_jitter``):
+    blur length and direction, exposure gain. From their own seed (the plan's + 2), so that a
+    capture without them draws the same noise as before they existed."""
+    rng = np.random.default_rng(plan.seed + 2)
+    out = []
+    for name in names:
+        length = float(rng.uniform(0.0, plan.motion_blur_px))
+        angle = float(rng.uniform(0.0, 180.0))
+        gain = float(2.0 ** rng.normal(0.0, plan.exposure_jitter))
+        out.append({"name": name, "motion_blur_px": length, "motion_angle_deg": angle, "exposure_gain": gain})
+    return out
+
+
+def composite_photo(rgba: np.ndarray, background: str, rng: np.random.Generator, noise_sigma: float = 1.5,
+                    effects: dict | None = None) -> np.ndarray:
+    """Rendered RGBA (uint8) over the backdrop, then the hand's motion blur and the auto-exposure's
+    gain (``effects``, :func:`photo_effects`), then sensor noise: the photo as the camera saw it."""
     h, w = rgba.shape[:2]
     bg = background_image(w, h, BACKGROUNDS[background], rng)
     a = rgba[..., 3:4].astype(np.float32) / 255.0
     img = rgba[..., :3].astype(np.float32) * a + bg * (1.0 - a)
+    if effects:
+        kernel = motion_kernel(effects["motion_blur_px"], effects["motion_angle_deg"])
+        if kernel is not None:
+            img = cv2.filter2D(img, -1, kernel, borderType=cv2.BORDER_REFLECT)
+        img = img * np.float32(effects["exposure_gain"])
     img += rng.normal(0.0, noise_sigma, img.shape).astype(np.float32)
     return np.clip(np.rint(img), 0, 255).astype(np.uint8)
 
@@ -300,6 +344,11 @@ def capture(mesh_path, out_dir, plan: CaptureOptions | None = None, background: 
     centre = (mesh.vertices.min(axis=0) + mesh.vertices.max(axis=0)) / 2.0
     cams, turn_log = rigmod.plan_cameras(plan, centre)
     first = cams[0]  # a scene's sun is the plan's, whichever photos are rendered
+    # Drawn over the whole plan, so that a photo's blur and exposure do not depend on ``photos``.
+    effects = {e["name"]: e for e in photo_effects(plan, [c.name for c in cams])}
+    with_effects = plan.motion_blur_px > 0 or plan.exposure_jitter > 0
+    # The sun stays put in the room; it turns relative to the fruit only on a turntable with a sheet.
+    sun_fixed = in_scene or plan.trajectory == "handheld"
     if photos is not None:
         unknown = sorted(set(photos) - {c.name for c in cams})
         if unknown:
@@ -329,7 +378,7 @@ def capture(mesh_path, out_dir, plan: CaptureOptions | None = None, background: 
             renders = [rigmod.render_camera(c, lens)[0] for c in cams]
         except ValueError as e:
             raise InputError(None, f"distortion {lens}: {e}", field="distortion") from None
-        views = [CaptureView(camera=r, sun_direction=rigmod.sun_direction(first if in_scene else c).tolist())
+        views = [CaptureView(camera=r, sun_direction=rigmod.sun_direction(first if sun_fixed else c).tolist())
                  for c, r in zip(cams, renders)]
         scene_spec = plan_scene(background, picks, plan.seed) if in_scene else None
         props = []
@@ -356,9 +405,10 @@ def capture(mesh_path, out_dir, plan: CaptureOptions | None = None, background: 
                     maps = ((c.K.tobytes(), r.K.tobytes(), r.width, r.height), rigmod.distortion_maps(c, r, lens))
                 rgba = distort_render(rgba, c, r, lens, maps=maps[1])
             # A scene is rendered opaque: only the sensor noise is added here.
-            photo = composite_photo(rgba, background if not in_scene else "black", rng)
+            photo = composite_photo(rgba, background if not in_scene else "black", rng,
+                                    effects=effects[c.name] if with_effects else None)
             write_jpeg_with_exif(tmp / c.name, photo, focal_mm=plan.focal_mm, focal_35mm=plan.focal_35mm,
-                                 sensor_width_mm=plan.sensor_width_mm)
+                                 sensor_width_mm=plan.sensor_width_mm, quality=plan.jpeg_quality)
         gt = tmp / "ground_truth"
         gt.mkdir()
         save_cameras_json(gt / "cameras.json", cams, extra={"world": "mesh frame of ground_truth/mesh, +z up "
@@ -371,7 +421,9 @@ def capture(mesh_path, out_dir, plan: CaptureOptions | None = None, background: 
             for c in cams:
                 cv2.imwrite(str(gt / "silhouettes" / (c.name + ".png")),
                             true_silhouette(c, mesh.vertices, mesh.faces, lens))
-            extra = {"scene": scene_spec, "sun_fixed_in_scene": True}
+            extra = {"scene": scene_spec}
+        if sun_fixed:
+            extra["sun_fixed_in_scene"] = True
         if board_plan is not None:
             shutil.copy2(work / "board.png", gt / "board.png")
             extra["board"] = board_plan
@@ -381,6 +433,7 @@ def capture(mesh_path, out_dir, plan: CaptureOptions | None = None, background: 
             "picks": picks, "sun": SUN, "sky": SKY, "turntable": turn_log,
             "ring_radius_m": rigmod.ring_radius(cams), "blender": result.blender_version,
             "render_seconds": result.seconds, "distortion": distortion_record(lens), **extra,
+            **({"photo_effects": [effects[c.name] for c in cams]} if with_effects else {}),
         })
     summary = {"out_dir": str(out_dir), "photos": len(cams), "render_s": t_render,
                "total_s": time.perf_counter() - t0}

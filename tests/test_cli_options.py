@@ -214,7 +214,7 @@ def test_capture_session_ranges_at_both_ends_before_a_photo(tmp_path, capsys):
     cases = [(n, check_of(CaptureOptions, n), None) for n in settings_of(CaptureOptions)
              if check_of(CaptureOptions, n).kind == "number"]
     cases += [(n, c, "camera") for n, c in section_checks(CaptureOptions, "camera").items()]
-    assert len(cases) == 12
+    assert len(cases) == 18
     for name, c, sec in cases:
         step = 1 if c.integer else 1e-6
         for end, beyond in ((c.lo, c.lo - step), (c.hi, c.hi + step)):
