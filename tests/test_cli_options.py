@@ -1,8 +1,9 @@
 """Flags built from the settings' declarations (issue 24): a flag cannot drift from its setting.
 
-``straw3d add-berry``'s flags are ``photogrammetry.options.AddBerryOptions``' fields and
-``straw3d synth-berries``' ``straw3d.berries.options.SyntheticConfig``'s, through
-``straw3d.commands.options_cli.add_options``; each numeric setting's declared range is the one
+``straw3d add-berry``'s flags are ``photogrammetry.options.AddBerryOptions``' fields,
+``straw3d synth-berries``' ``straw3d.berries.options.SyntheticConfig``'s, ``splits``'
+``SplitOptions``', ``capture``'s ``CaptureOptions``' (its camera's too), and ``build``/``render``'s
+flags over a config those of the config's sections, through ``straw3d.commands.options_cli``; each numeric setting's declared range is the one
 enforced, at both ends, before any photo is read or berry made. Mutants rejected: ``add_options``
 leaving out a number's default (argparse's None then differs from the declaration);
 ``add_options`` without the type of a numeric choice (``--version 2`` refused as not in [1, 2]).
@@ -18,6 +19,7 @@ import pytest
 from photogrammetry.options import AddBerryOptions
 from straw3d.berries.options import SyntheticConfig
 from straw3d.dataset.importers.options import CropSettings, ImportOptions
+from straw3d.dataset.splits import SplitOptions
 from straw3d.cli import build_parser
 from straw3d.commands.options_cli import help_text
 from straw3d.config_file import check_of, default_of, settings_of, validate
@@ -27,6 +29,7 @@ from straw3d.errors import InputError
 # N; a mix written STAGE=W,... and parsed by synth_options).
 COMMANDS = {"add-berry": (AddBerryOptions, {"help", "photos", "id", "out"}, set()),
             "synth-berries": (SyntheticConfig, {"help", "out", "overwrite"}, {"n", "ripeness", "shapes"}),
+            "splits": (SplitOptions, {"help", "dataset", "validation_of", "out", "overwrite"}, set()),
             "import-annotations": (ImportOptions, {"help", "inputs", "fmt", "top", "tip", "out", "images", "masks",
                                                    "config", "crop_margin", "image_size", "berry_label"}, set())}
 

@@ -183,11 +183,11 @@ def register(subparsers) -> None:
     # `splits` belongs to the dataset command group in the plan; add it only if nobody has.
     if "splits" not in subparsers.choices:
         p = subparsers.add_parser("splits", help="write DATASET/splits.json: k folds grouped by berry (or image)")
+        from straw3d.commands.options_cli import add_options
+        from straw3d.dataset.splits import SplitOptions
+
         p.add_argument("dataset")
-        p.add_argument("--folds", type=int, default=10)
-        p.add_argument("--seed", type=int, default=0)
-        p.add_argument("--by", default="berry", choices=["berry", "image"],
-                       help="berry: no berry in both train and test (default); image: views split regardless of berry")
+        add_options(p, SplitOptions)
         p.add_argument("--validation-of", type=int, default=None, metavar="FOLD",
                        help="instead: split fold FOLD's training berries into --folds validation folds, to --out")
         p.add_argument("--out", default=None, metavar="FILE", help="where --validation-of writes its splits")

@@ -14,17 +14,38 @@ from __future__ import annotations
 
 import hashlib
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from straw3d import atomic
+from straw3d.config_file import check_value, choice, default_of, rng
 from straw3d.dataset.sample import parse_key
 from straw3d.errors import InputError
+from straw3d.seeds import SEED_RANGE
 
 SPLITS_VERSION = 1
-DEFAULT_FOLDS = 10
 GROUPINGS = ("berry", "image")
+
+
+@dataclass(frozen=True)
+class SplitOptions:
+    """``straw3d splits``' settings (its flags are built from these fields), checked by every
+    function here that takes them."""
+
+    folds: int = rng(2, 100000, 10, integer=True, help="number of folds (k)")
+    seed: int = rng(*SEED_RANGE, 0, integer=True, help="seed of the berries' (or views') order (recorded)")
+    by: str = choice(GROUPINGS, "berry", help=(
+        "berry: no berry in both train and test; image: views split regardless of berry"))
+
+
+DEFAULT_FOLDS = default_of(SplitOptions, "folds")
+
+
+def _check(k, seed, by: str = "berry") -> None:
+    for name, value, flag in (("folds", k, "--folds"), ("seed", seed, "--seed"), ("by", by, "--by")):
+        check_value(SplitOptions, name, value, field=flag)
 
 
 def make_splits(berry_ids, k: int = DEFAULT_FOLDS, seed: int = 0) -> dict:
@@ -35,8 +56,7 @@ def make_splits(berry_ids, k: int = DEFAULT_FOLDS, seed: int = 0) -> dict:
     Deterministic in (the *set* of berry ids, k, seed): ids are sorted before shuffling.
     """
     ids = sorted(set(str(b) for b in berry_ids))
-    if k < 2:
-        raise InputError(None, f"need at least 2 folds, got {k}", field="--folds")
+    _check(k, seed)
     if len(ids) < k:
         raise InputError(None, f"{len(ids)} berries cannot fill {k} folds grouped by berry "
                                f"(`straw3d splits DATASET --folds {max(2, len(ids))}` or fewer)")
@@ -60,8 +80,7 @@ def make_image_splits(sample_keys, k: int = DEFAULT_FOLDS, seed: int = 0) -> dic
     training from other angles. Same layout as :func:`make_splits` with ``"grouped_by": "image"``.
     """
     keys = sorted(set(str(s) for s in sample_keys))
-    if k < 2:
-        raise InputError(None, f"need at least 2 folds, got {k}", field="--folds")
+    _check(k, seed)
     if len(keys) < k:
         raise InputError(None, f"{len(keys)} views cannot fill {k} folds")
     return {"version": SPLITS_VERSION, "k": int(k), "seed": int(seed), "grouped_by": "image",
@@ -127,8 +146,7 @@ def write_splits(dataset_dir, k: int = DEFAULT_FOLDS, seed: int = 0, overwrite: 
     An existing file with different content is kept unless ``overwrite``: runs refer to it.
     """
     path = Path(dataset_dir) / "splits.json"
-    if by not in GROUPINGS:
-        raise InputError(None, f"split by {by!r}: expected one of {GROUPINGS}", field="--by")
+    _check(k, seed, by)
     if by == "berry":
         splits = make_splits(dataset_berries(dataset_dir), k=k, seed=seed)
     else:
