@@ -251,6 +251,71 @@ def focal_determination(rec, num_threads: int = -1, step: float = PROFILE_STEP) 
             "rise_pct": 100 * rise / ssr0, "sigma_pct": float(100 * step * np.sqrt(noise / rise))}
 
 
+# The focal length known (EXIF): held, with only the radial term ``k`` a candidate. "fixed" is a
+# bundle adjustment of poses and points alone, so that both candidates are adjusted on the same
+# points (the mapped model saw the held-out points; a candidate that did not would be handicapped).
+HELD_FOCAL_CANDIDATES = {"fixed": ((False, False),), "k": ((False, True),)}
+
+
+def _choose(rec, names, candidates: dict, held: dict, num_threads: int, f_idx, k_idx) -> tuple[str, dict]:
+    """Bundle-adjust each candidate on ``rec`` less the ``held`` points, in order; a candidate
+    replaces the one kept so far only when it beats it on the held-out points by :func:`better`
+    and lowers their mean squared error by :data:`MIN_HELD_OUT_GAIN`. Returns the one kept and,
+    per candidate, what it measured."""
+    base = pycolmap_copy(rec)
+    for pid in held:
+        base.delete_point3D(pid)
+    kept, out = None, {}
+    for name in names:
+        trial = _fit(base, candidates[name], num_threads)
+        c = _only_camera(trial)
+        errs = held_out_errors(trial, held)
+        msq = float(np.mean(np.square(capped(errs))))  # over every held-out point, lost ones capped
+        rec_ = {"held_out_px": float(np.median(errs)), "held_out_mean_sq_px2": msq,
+                "focal_px": float(np.mean([c.params[i] for i in f_idx])), "k": float(c.params[k_idx[0]])}
+        if kept is None:
+            kept = (name, errs, msq)
+        else:
+            significant, p = better(errs, kept[1], TEST_ALPHA)
+            gain = 1.0 - msq / kept[2] if kept[2] > 0 else 0.0
+            wins = significant and gain >= MIN_HELD_OUT_GAIN
+            rec_.update(p_value=p, gain=gain, beats=kept[0], won=wins)
+            if wins:
+                kept = (name, errs, msq)
+        out[name] = rec_
+    return kept[0], out
+
+
+def refine_k(rec, num_threads: int = -1):
+    """The focal length known and held (EXIF): keep the radial term ``k`` only where the photos
+    support it, chosen as :func:`refine_focal` chooses (held-out points, :data:`HELD_FOCAL_CANDIDATES`).
+    A phone's or compact camera's EXIF gives the focal length, not the lens's distortion.
+
+    Returns ``(reconstruction, report)``: ``rec`` itself when k is not kept (the model as mapped),
+    else a new model with k refined; the report as refine_focal's (``chosen`` "fixed" or "k",
+    ``candidates``, ``held_out_points``, ``k_kept``, ``distortion_k``, ``focal_px``), with
+    ``focal_held`` true and no ``determination`` (the focal length is not estimated)."""
+    cam = _only_camera(rec)
+    f_idx, k_idx = list(cam.focal_length_idxs()), list(cam.extra_params_idxs())
+    focal = float(np.mean([cam.params[i] for i in f_idx]))
+    report = {"focal_held": True, "start_focal_px": focal, "focal_px": focal,
+              "error_start_px": float(rec.compute_mean_reprojection_error()), "candidates": {}}
+    held = held_out_points(rec, HOLDOUT_EVERY) if k_idx else {}
+    chosen = "fixed"
+    if held:
+        chosen, report["candidates"] = _choose(rec, list(HELD_FOCAL_CANDIDATES), HELD_FOCAL_CANDIDATES, held,
+                                               num_threads, f_idx, k_idx)
+    out = rec if chosen == "fixed" else _fit(rec, HELD_FOCAL_CANDIDATES[chosen], num_threads)
+    cam = _only_camera(out)
+    report.update(held_out_points=len(held), chosen=chosen, k_kept=chosen == "k",
+                  k_candidate=report["candidates"].get("k", {}).get("k"),
+                  distortion_k=float(cam.params[k_idx[0]]) if k_idx else 0.0,
+                  error_k_px=float(out.compute_mean_reprojection_error()) if chosen == "k" else None)
+    log.info("focal length held at %.1f px; k %s on %d held-out points (k %.4f)", focal,
+             "kept" if chosen == "k" else "not supported", len(held), report["distortion_k"])
+    return out, report
+
+
 def refine_focal(rec, num_threads: int = -1, refine_k: bool = True):
     """Refine the shared camera's focal length, and its radial term ``k`` where the photos support
     it, on a mapped model.
@@ -284,28 +349,7 @@ def refine_focal(rec, num_threads: int = -1, refine_k: bool = True):
     chosen = "focal"
     report["candidates"] = {}
     if len(names) > 1 and held:
-        base = pycolmap_copy(rec)
-        for pid in held:
-            base.delete_point3D(pid)
-        kept = None
-        for name in names:
-            trial = _fit(base, CANDIDATES[name], num_threads)
-            c = _only_camera(trial)
-            errs = held_out_errors(trial, held)
-            msq = float(np.mean(np.square(capped(errs))))  # over every held-out point, lost ones capped
-            rec_ = {"held_out_px": float(np.median(errs)), "held_out_mean_sq_px2": msq,
-                    "focal_px": float(np.mean([c.params[i] for i in f_idx])), "k": float(c.params[k_idx[0]])}
-            if kept is None:
-                kept = (name, errs, msq)
-            else:
-                significant, p = better(errs, kept[1], TEST_ALPHA)
-                gain = 1.0 - msq / kept[2] if kept[2] > 0 else 0.0
-                wins = significant and gain >= MIN_HELD_OUT_GAIN
-                rec_.update(p_value=p, gain=gain, beats=kept[0], won=wins)
-                if wins:
-                    kept = (name, errs, msq)
-            report["candidates"][name] = rec_
-        chosen = kept[0]
+        chosen, report["candidates"] = _choose(rec, names, CANDIDATES, held, num_threads, f_idx, k_idx)
     report["held_out_points"] = len(held)
     focal_only = _fit(rec, CANDIDATES["focal"], num_threads)
     report["error_focal_px"] = float(focal_only.compute_mean_reprojection_error())

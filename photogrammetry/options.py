@@ -82,7 +82,8 @@ class AddBerryOptions:
         "starting focal length in pixels, instead of EXIF (without EXIF: 1.2 x the larger side); refined by bundle "
         "adjustment unless --intrinsics fixed"))
     intrinsics: str = choice(INTRINSICS, "auto", help=(
-        "focal length: auto (EXIF held fixed, otherwise refined by bundle adjustment), fixed, refine"))
+        "focal length and lens: auto (an EXIF focal length held fixed, the radial term k kept where held-out points "
+        "support it; without EXIF both refined as the photos support), fixed (nothing refined), refine"))
     board: str | None = text(None, optional=True, help=(  # photogrammetry.board.parse_board
         "a ChArUco calibration board lies on the turntable under the fruit and turns with it: "
         "squares=COLSxROWS,square=MM,marker=MM,dict=NAME (e.g. squares=12x12,square=15,marker=11,dict=DICT_4X4_100) "

@@ -308,7 +308,9 @@ def reconstruct(run: _Run) -> Reconstruction:
         feature_dir = sfm_mask_dir if background == "scene" or not poses else _feature_masks(run, photos, mask_dir, poses)
     with run.step("sfm"):
         refine = opt.intrinsics == "refine" or (opt.intrinsics == "auto" and not photos.focal_source.startswith("exif"))
-        sfm_opt = dataclasses.replace(opt.sfm, seed=opt.seed, num_threads=opt.num_threads, refine_focal=refine)
+        # auto with EXIF: the focal length held, k kept where held-out points support it
+        sfm_opt = dataclasses.replace(opt.sfm, seed=opt.seed, num_threads=opt.num_threads, refine_focal=refine,
+                                      refine_k=opt.intrinsics == "auto" and not refine)
         sfm_key = _key("sfm", mask_key, dataclasses.asdict(sfm_opt), photos.focal_px,
                            run.board.describe() if run.board else None)
         sfm = _load_sfm(work / "sfm") if run.cached("sfm", sfm_key) else None
@@ -398,6 +400,10 @@ def _intrinsics_report(photos: PhotoSet, sfm: SfmResult, refined: bool) -> dict:
         how = (f"refined by bundle adjustment after mapping ({chosen.get(sfm.intrinsics.get('chosen'), 'focal length')}"
                f", chosen on {sfm.intrinsics.get('held_out_points', 0)} held-out points) "
                f"from {photos.focal_source} {photos.focal_px:.0f} px")
+    elif sfm.intrinsics.get("focal_held"):
+        how = (f"{photos.focal_source}, held fixed; k "
+               + (f"refined to {sfm.distortion_k:.4f}" if sfm.intrinsics.get("k_kept") else "held at 0")
+               + f" (chosen on {sfm.intrinsics.get('held_out_points', 0)} held-out points)")
     else:
         how = f"{photos.focal_source}, held fixed"
     out = {"focal_px": focal, "start_focal_px": photos.focal_px, "start_source": photos.focal_source,

@@ -88,6 +88,9 @@ class SfmOptions:
     # After mapping: photogrammetry.intrinsics.refine_focal (the focal length, and k where held-out
     # points support it). Off for EXIF intrinsics.
     refine_focal: bool = flag(False)
+    # The focal length known (EXIF) and held: photogrammetry.intrinsics.refine_k keeps the radial
+    # term k only where held-out points support it (a phone's EXIF says nothing of its lens's k).
+    refine_k: bool = flag(False)
     # "auto": refine the model under the turntable prior (photogrammetry/turntable.py) when the
     # photos are a turntable session, else keep free cameras; "on": require it; "off": never.
     turntable: str = choice(TURNTABLE_MODES, "auto")
@@ -459,6 +462,14 @@ def run_sfm(photos: PhotoSet, mask_dir, work_dir, berry_id: str, options: SfmOpt
         rec, intrinsics = refine_focal(rec, num_threads=opt.num_threads)
         tilt = level_residual_deg(cameras_from_reconstruction(rec)[0])  # judged with the refined focal length
         timings["refine_focal"] = time.perf_counter() - t
+    elif opt.refine_k and not opt.refine_intrinsics_during_mapping:
+        from photogrammetry.intrinsics import refine_k
+
+        t = time.perf_counter()
+        rec, intrinsics = refine_k(rec, num_threads=opt.num_threads)
+        if intrinsics["k_kept"]:
+            tilt = level_residual_deg(cameras_from_reconstruction(rec)[0])
+        timings["refine_k"] = time.perf_counter() - t
     baseline = None
     if opt.plain_baseline:
         from photogrammetry.baseline import run_baseline

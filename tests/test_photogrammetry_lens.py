@@ -340,6 +340,26 @@ def test_intrinsics_chosen_on_held_out_points_find_the_lens(k1):
         assert r["chosen"] == "focal" and not r["k_kept"] and r["distortion_k"] == 0.0
 
 
+@pytest.mark.parametrize("k1", [-0.1, 0.0], ids=["lens k1=-0.1", "pinhole"])
+def test_an_exif_focal_length_is_held_and_k_kept_only_where_the_photos_support_it(k1):
+    """With the focal length known (EXIF, ``refine_k``: a phone's EXIF says nothing of its lens),
+    the same held-out choice between no intrinsic and k alone: through k1 = -0.1 k is kept within
+    0.01 of the truth, the focal length untouched; through a pinhole the model comes back as
+    mapped (the same object), k = 0. Mutant seen to fail: refine_k keeping the first candidate
+    always (the lens then keeps k = 0)."""
+    from photogrammetry.intrinsics import refine_k
+
+    rec, f_true = rig_in_a_room(ROOM_SEED, k1, start=1.0)
+    out, r = refine_k(rec, num_threads=1)
+    assert set(r["candidates"]) == {"fixed", "k"} and r["held_out_points"] > 100 and r["focal_held"]
+    assert r["focal_px"] == pytest.approx(f_true, rel=1e-12)
+    assert next(iter(out.cameras.values())).params[0] == pytest.approx(f_true, rel=1e-12)
+    if k1:
+        assert r["chosen"] == "k" and r["k_kept"] and abs(r["distortion_k"] - k1) < 0.01, r["candidates"]
+    else:
+        assert r["chosen"] == "fixed" and out is rec and r["distortion_k"] == 0.0, r["candidates"]
+
+
 def test_a_focal_length_the_photos_barely_fix_is_reported_and_warned_about():
     """``focal_determination`` profiles the cost along the focal length with the cameras and points
     free to compensate: on the close-up rig's two rings (no distortion) a 2 % focal change costs
