@@ -10,6 +10,10 @@ turntable axis. What makes it a *manual* turntable, and what we therefore jitter
 * the tripod is set up again for each height: each ring has its own small elevation, distance
   and camera roll error.
 
+A hand-held session (``CaptureOptions.trajectory == "handheld"``, :func:`_handheld_cameras`) is
+the other kind: the fruit stays put and the photographer walks an arc round it, the height and
+distance wandering and each photo aimed and rolled by hand.
+
 The world frame is the mesh's own frame with +z up (the turntable axis); cameras aim at a point
 on the turntable axis at the height of ``centre``. The sun is fixed in the room, so relative to the
 berry it turns with the table: :func:`sun_direction` gives it per view.
