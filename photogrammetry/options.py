@@ -92,26 +92,29 @@ class AddBerryOptions:
     sfm: SfmOptions = section(SfmOptions)  # photogrammetry.sfm.SfmOptions: each field declares its check
 
 
-ADDED_LATER = ("trajectory", "arc_deg", "handheld_distance_jitter", "aim_jitter_deg", "motion_blur_px",
-               "exposure_jitter", "jpeg_quality")
+# The keys every capture's truth has recorded its plan by (CaptureOptions.to_dict), the camera's flat.
+_RECORDED_FLAT = ("views", "width", "height", "elevations_deg", "distance_m", "focal_mm", "sensor_width_mm",
+                  "azimuth_jitter", "axis_offset_m", "elevation_jitter_deg", "distance_jitter_m", "roll_jitter_deg",
+                  "seed")
 
 
 @dataclass(frozen=True)
 class CaptureOptions:
-    """A virtual turntable session (``straw3d capture``; photogrammetry.rig.plan_cameras): the
+    """A virtual capture session (``straw3d capture``; photogrammetry.rig.plan_cameras): the
     camera, a geometry ``Rig`` (its focal length, sensor and image size, its distance to the
-    fruit: declared once, straw3d/camera_settings.py), and how the session goes. Angles in degrees,
-    lengths in metres. The jitters are what makes it a manual turntable (photogrammetry/rig.py)."""
+    fruit: declared once, straw3d/camera_settings.py), and how the session goes: rings on a manual
+    turntable (the jitters are what make it manual) or a hand-held walk. Angles in degrees,
+    lengths in metres."""
 
     views: int = rng(3, 100000, 80, integer=True, help="photos in the session, split over the rings")
     # The paper's Olympus E-50 with its 45 mm lens at 30 cm, at a session's smaller image size.
     camera: Rig = section(Rig, fields=RIG_CHECKS, default=Rig(width_px=1024, height_px=768))
     elevations_deg: tuple[float, ...] = vector(0, -80.0, 80.0, (10.0, 30.0, 50.0), help=(
-        "camera heights above the turntable, one ring each, degrees"))
+        "camera heights, degrees: one ring each (turntable), or the band the height wanders in (handheld)"))
     azimuth_jitter: float = rng(0.0, 1.0, 0.15, help="std of the turn error, as a fraction of the nominal step")
-    axis_offset_m: float = rng(0.0, 0.05, 0.003, help="the berry's distance from the turntable axis, metres")
+    axis_offset_m: float = rng(0.0, 0.05, 0.003, help="turntable: the berry's distance from the turntable axis, metres")
     elevation_jitter_deg: float = rng(0.0, 10.0, 1.0, help="std of each ring's height error, degrees")
-    distance_jitter_m: float = rng(0.0, 0.05, 0.003, help="std of each ring's distance error, metres")
+    distance_jitter_m: float = rng(0.0, 0.05, 0.003, help="turntable: std of each ring's distance error, metres")
     roll_jitter_deg: float = rng(0.0, 10.0, 1.0, help="std of each ring's camera roll, degrees")
     trajectory: str = choice(TRAJECTORIES, "turntable", help=(
         "turntable: a ring of photos at each elevation about the turntable axis (the paper's rig); handheld: a "
@@ -168,15 +171,11 @@ class CaptureOptions:
 
     def to_dict(self) -> dict:
         """The session as ground_truth/cameras.json records it ("plan"; flat, as every earlier capture)."""
-        return {"views": self.views, "width": self.width, "height": self.height,
-                "elevations_deg": list(self.elevations_deg), "distance_m": self.distance_m,
-                "focal_mm": self.focal_mm, "sensor_width_mm": self.sensor_width_mm,
-                "azimuth_jitter": self.azimuth_jitter, "axis_offset_m": self.axis_offset_m,
-                "elevation_jitter_deg": self.elevation_jitter_deg, "distance_jitter_m": self.distance_jitter_m,
-                "roll_jitter_deg": self.roll_jitter_deg, "seed": self.seed,
-                # settings added later, recorded where they are not at their defaults (the truth of a
+        flat = {k: getattr(self, k) for k in _RECORDED_FLAT}
+        return {**flat, "elevations_deg": list(self.elevations_deg),
+                # settings added since, recorded where they are not at their defaults (the truth of a
                 # capture made without them stays as it was)
-                **{k: v for k, v in set_fields(self).items() if k in ADDED_LATER}}
+                **{k: v for k, v in set_fields(self).items() if k not in _RECORDED_FLAT and k != "camera"}}
 
 
 # A build reconstructs many photo sets with one ``build.reconstruct`` section: these fields are

@@ -407,7 +407,9 @@ def _intrinsics_report(photos: PhotoSet, sfm: SfmResult, refined: bool) -> dict:
     else:
         how = f"{photos.focal_source}, held fixed"
     out = {"focal_px": focal, "start_focal_px": photos.focal_px, "start_source": photos.focal_source,
-           "refined": bool(refined), "source": how, "distortion_k": sfm.distortion_k,
+           # refined: anything adjusted after mapping (the focal length, or k alone beside an EXIF one)
+           "refined": bool(refined or (sfm.intrinsics or {}).get("k_kept")), "source": how,
+           "distortion_k": sfm.distortion_k,
            "refinement": sfm.intrinsics or None}
     det = (sfm.intrinsics or {}).get("determination") or {}
     if refined and det.get("rise_pct") is not None and det["rise_pct"] < WEAK_FOCAL_RISE_PCT:

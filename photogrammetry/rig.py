@@ -130,6 +130,7 @@ def _handheld_cameras(plan: CaptureOptions, centre: np.ndarray, name_format: str
     s = np.arange(n) / max(n - 1, 1)
     lo, hi = min(plan.elevations_deg), max(plan.elevations_deg)
     elev_deg = (lo + hi) / 2.0 + (hi - lo) / 2.0 * _wander(rng, s) + rng.normal(0.0, plan.elevation_jitter_deg, n)
+    elev_deg = np.clip(elev_deg, -80.0, 80.0)  # the declared range: look_at has no "up" at the pole
     dist = plan.distance_m * (1.0 + plan.handheld_distance_jitter * _wander(rng, s))
     closed = plan.arc_deg >= 360.0
     step = plan.arc_deg / (n if closed else max(n - 1, 1))

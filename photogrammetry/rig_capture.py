@@ -278,9 +278,10 @@ def motion_kernel(length_px: float, angle_deg: float) -> np.ndarray | None:
 
 def photo_effects(plan: CaptureOptions, names: list[str]) -> list[dict]:
     """Per photo, what the hand and the camera did (``motion_blur_px``, ``exposure_jitter``):
-    blur length and direction, exposure gain. From their own seed (the plan's + 2), so that a
-    capture without them draws the same noise as before they existed."""
-    rng = np.random.default_rng(plan.seed + 2)
+    blur length and direction, exposure gain. From their own stream of the plan's seed (not
+    ``seed + k``, which another capture's seed would share), so that a capture without them draws
+    the same noise as before they existed."""
+    rng = np.random.default_rng([int(plan.seed), 0x6566])  # "ef": the photo effects' stream
     out = []
     for name in names:
         length = float(rng.uniform(0.0, plan.motion_blur_px))

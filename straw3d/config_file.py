@@ -393,22 +393,24 @@ def check_value(cls, name: str, value, source=None, field: str | None = None) ->
         raise InputError(source, bad, field=field or name)
 
 
-def set_fields(obj) -> dict:
-    """The fields of the dataclass ``obj`` that differ from their declared defaults, as plain data
-    (sections walked in turn, left out when nothing in them is set): what a user gave."""
+def set_fields(obj, base=None) -> dict:
+    """The fields of the dataclass ``obj`` that differ from their declared defaults (or from the
+    object ``base``'s), as plain data (sections walked in turn, each against the default its
+    section field declares, left out when nothing in them is set): what a user gave."""
     out = {}
     for f in dataclasses.fields(obj):
         if f.metadata.get(_GIVEN) or not f.init:
             continue
         v = getattr(obj, f.name)
+        default = getattr(base, f.name) if base is not None else default_of(type(obj), f.name)
         if dataclasses.is_dataclass(v):
-            sub = set_fields(v)
+            sub = set_fields(v, default if dataclasses.is_dataclass(default) else None)
             if sub:
                 out[f.name] = sub
             continue
         if isinstance(v, dict):
             v = {k: set_fields(x) if dataclasses.is_dataclass(x) else x for k, x in v.items()}
-        if v != default_of(type(obj), f.name):
+        if v != default:
             out[f.name] = str(v) if isinstance(v, Path) else v
     return out
 

@@ -9,6 +9,7 @@ checks that the effects reach the photos and the truth.
 
 from __future__ import annotations
 
+import io
 import json
 
 import cv2
@@ -92,6 +93,9 @@ def test_settings_added_later_leave_an_earlier_captures_truth_as_it_was():
               "azimuth_jitter", "axis_offset_m", "elevation_jitter_deg", "distance_jitter_m", "roll_jitter_deg",
               "seed"}
     assert set(rig.default_plan().to_dict()) == before
+    from straw3d.config_file import set_fields
+
+    assert set_fields(CaptureOptions()) == {}  # the camera section against its own default, not Rig()'s
     d = _handheld(motion_blur_px=4.0).to_dict()
     assert set(d) - before == {"trajectory", "motion_blur_px"} and d["trajectory"] == "handheld"
 
@@ -113,7 +117,8 @@ def test_motion_blur_is_a_line_of_the_drawn_length_and_direction():
 
 
 def test_photo_effects_are_seeded_per_photo_and_change_the_photo():
-    """Per-photo blur and gain come from the plan's seed, whichever photos are asked for; a photo
+    """Per-photo blur and gain come from the plan's seed (the capture test checks a subset of
+    photos gets the whole plan's draws); a photo
     with a gain of 2 is twice as bright, a blurred one less sharp; without effects the photo is
     the plain composite, noise for noise (what every earlier capture drew)."""
     plan = _handheld(motion_blur_px=8.0, exposure_jitter=0.3)
@@ -123,7 +128,6 @@ def test_photo_effects_are_seeded_per_photo_and_change_the_photo():
                                                                               exposure_jitter=0.3, seed=9), names)
     assert all(0.0 <= e["motion_blur_px"] <= 8.0 for e in fx)
     assert len({round(e["exposure_gain"], 6) for e in fx}) == 10
-    assert photo_effects(plan, names)[:3] == photo_effects(plan, names[:3])
     rgba = np.zeros((64, 64, 4), np.uint8)
     rgba[16:48, 16:48] = (100, 60, 40, 255)
     rgba[30:34, :, :3] = 200
@@ -158,6 +162,12 @@ def test_a_handheld_capture_records_its_walk_and_effects(tmp_path):
     assert doc["sun_fixed_in_scene"] is True
     walk = {e["name"]: e for e in doc["turntable"]}
     assert set(walk) >= {"photo_003.jpg", "photo_007.jpg"} and "azimuth_deg" in walk["photo_003.jpg"]
-    img = cv2.imread(str(out / "photo_003.jpg"))
-    ok, at95 = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 95])
-    assert ok and (out / "photo_003.jpg").stat().st_size < len(at95)
+    from PIL import Image
+
+    def tables(quality):  # libjpeg's quantisation tables at a quality
+        buf = io.BytesIO()
+        Image.new("RGB", (16, 16)).save(buf, format="JPEG", quality=quality)
+        return Image.open(buf).quantization
+
+    written = Image.open(out / "photo_003.jpg").quantization
+    assert written == tables(60) and written != tables(92)

@@ -27,14 +27,14 @@ def help_text(check, default, override: bool = False) -> str | None:
         notes.append(f"each in [{check.lo:g}, {check.hi:g}]")
     shown = ",".join(f"{x:g}" for x in default) if isinstance(default, (list, tuple)) else default
     if override:
-        notes.append("default: the config's" + ("" if default in (None, "") or check.kind == "folder"
+        notes.append("default: the config's" + ("" if default in (None, "") or check.kind in ("folder", "flag")
                                                  else f", else {shown}"))
     elif check.kind != "flag" and default not in (None, ""):
         notes.append(f"default {shown}")
     return check.help + (f" ({'; '.join(notes)})" if notes else "")
 
 
-def _numbers(integer: bool):
+def numbers_type(integer: bool):
     """argparse type of a list setting: comma-separated numbers (``10,30,50``)."""
     def parse(text: str) -> tuple:
         try:
@@ -61,7 +61,7 @@ def _add_flag(parser, spelling: str, dest: str, c, default, metavar: str | None,
     elif c.kind == "number":
         kw.update(type=int if c.integer else float, default=default)
     elif c.kind == "vector":  # --elevations 10,30,50; the length is validate's to check
-        kw.update(type=_numbers(c.integer), default=default)
+        kw.update(type=numbers_type(c.integer), default=default)
     elif c.kind in ("text", "folder"):
         kw.update(default=default)
     else:
@@ -99,7 +99,7 @@ def add_overrides(parser: argparse.ArgumentParser, cls, names, flags: dict | Non
     out = {}
     for name in names:
         c, default = check_of(cls, name), default_of(cls, name)
-        spelling = flags.get(name) or f"--{name.replace('_', '-')}"
+        spelling = _spelling(name, c, default, flags)
         _add_flag(parser, spelling, name, c, default, None, f"{cls.__name__}.{name}", override=True)
         out[name] = spelling
     return out

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from photogrammetry.options import CAPTURE_BACKGROUNDS, CaptureOptions
-from straw3d.commands.options_cli import add_options, add_section_options, options_from_args
+from straw3d.commands.options_cli import add_options, add_section_options, numbers_type, options_from_args
 from straw3d.config_file import default_of
 from straw3d.processes import BLENDER_DEVICES
 
@@ -18,6 +18,7 @@ ADD_BERRY_METAVARS = {"board": "SPEC|FILE.yaml", "top": "PHOTO:U,V|X,Y,Z", "tip"
 
 # capture's flags: CaptureOptions' fields and its camera's (a Rig, straw3d/camera_settings.py).
 CAPTURE_FLAGS = {"elevations_deg": "--elevations", "distance_m": "--distance"}
+CAPTURE_SIZE = ("width_px", "height_px")  # the camera's fields --size sets
 
 
 def _add_berry_fields() -> list[str]:
@@ -38,15 +39,8 @@ def _size(text: str) -> tuple[int, int]:
     return size
 
 
-def _floats(text: str) -> tuple[float, ...]:
-    try:
-        return tuple(float(x) for x in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from None
-
-
 def _distortion(text: str) -> tuple[float, ...]:
-    values = _floats(text)
+    values = numbers_type(False)(text)
     if len(values) not in (1, 2, 4):
         raise argparse.ArgumentTypeError(f"expected k1, k1,k2 or k1,k2,p1,p2 (OpenCV), got {text!r}")
     return values
@@ -64,7 +58,7 @@ def register(subparsers) -> None:
     camera = default_of(CaptureOptions, "camera")
     c.add_argument("--size", type=_size, default=(camera.width_px, camera.height_px),
                    help=f"WIDTHxHEIGHT, px, landscape (default {camera.width_px}x{camera.height_px})")
-    add_section_options(c, CaptureOptions, "camera", flags=CAPTURE_FLAGS, skip=("width_px", "height_px"))
+    add_section_options(c, CaptureOptions, "camera", flags=CAPTURE_FLAGS, skip=CAPTURE_SIZE)
     c.add_argument("--background", default="white", choices=list(CAPTURE_BACKGROUNDS),
                    help="white|black: a plain sheet (default white); table: the picks on a turntable on a wooden "
                         "table; clutter: the table plus boxes and a textured wall (table and clutter also write "
@@ -100,7 +94,7 @@ def _capture_fields() -> list[str]:
     from straw3d.config_file import section_checks, settings_of
 
     return settings_of(CaptureOptions) + [f"camera.{k}" for k in section_checks(CaptureOptions, "camera")
-                                          if k not in ("width_px", "height_px")]
+                                          if k not in CAPTURE_SIZE]
 
 
 def _capture(args) -> int:
