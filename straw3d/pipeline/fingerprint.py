@@ -24,7 +24,8 @@ RENDER_KEYS_WITHOUT_EFFECT = ("threads", "worker_timeout_s")
 # the Blender worker it starts, and all they import: seeds, the config reader, the job schema ...);
 # tests/test_pipeline_fingerprint.py walks those imports and names any module missing here.
 _CODE_DIRS = ("straw3d/render", "straw3d/geometry", "straw3d/dataset", "straw3d/berries", "blender_scripts",
-              "straw3d/blender_jobs.py", "straw3d/seeds.py", "straw3d/config_file.py", "straw3d/processes.py",
+              "straw3d/blender_jobs.py", "straw3d/seeds.py", "straw3d/config_file.py", "straw3d/camera_settings.py",
+              "straw3d/processes.py",
               "straw3d/atomic.py", "straw3d/errors.py", "straw3d/__init__.py",
               "straw3d/pipeline/jobs.py", "straw3d/pipeline/job_main.py")
 _PHOTO_SUFFIXES = (".jpg", ".jpeg", ".png", ".tif", ".tiff")
