@@ -14,9 +14,19 @@ from dataclasses import dataclass
 
 from photogrammetry.sfm import SfmOptions
 from straw3d.berries.asset import RIPENESS
-from straw3d.config_file import choice, flag, keyed, rng, section, set_fields, text
+from straw3d.camera_settings import RIG_CHECKS
+from straw3d.config_file import choice, flag, keyed, rng, section, set_fields, text, validate, vector
+from straw3d.errors import InputError
+from straw3d.geometry.camera import Rig
 from straw3d.seeds import SEED_RANGE
 
+# What the virtual rig photographs the fruit in front of (photogrammetry/rig_capture.py): a plain
+# sheet, or a scene (the picks on a wooden turntable table; with boxes and a textured wall).
+SHEET_BACKGROUNDS = ("white", "black")
+SCENE_BACKGROUNDS = ("table", "clutter")
+CAPTURE_BACKGROUNDS = SHEET_BACKGROUNDS + SCENE_BACKGROUNDS
+# How the camera goes round the fruit (photogrammetry/rig.py: plan_cameras).
+TRAJECTORIES = ("turntable", "handheld")
 # What add-berry takes: "scene" segments from the SfM sparse points (photogrammetry/scene_masks.py).
 ADD_BERRY_BACKGROUNDS = ("auto", "white", "black", "scene")
 INTRINSICS = ("auto", "fixed", "refine")
@@ -72,13 +82,100 @@ class AddBerryOptions:
         "starting focal length in pixels, instead of EXIF (without EXIF: 1.2 x the larger side); refined by bundle "
         "adjustment unless --intrinsics fixed"))
     intrinsics: str = choice(INTRINSICS, "auto", help=(
-        "focal length: auto (EXIF held fixed, otherwise refined by bundle adjustment), fixed, refine"))
+        "focal length and lens: auto (an EXIF focal length held fixed, the radial term k kept where held-out points "
+        "support it; without EXIF both refined as the photos support), fixed (nothing refined), refine"))
     board: str | None = text(None, optional=True, help=(  # photogrammetry.board.parse_board
         "a ChArUco calibration board lies on the turntable under the fruit and turns with it: "
         "squares=COLSxROWS,square=MM,marker=MM,dict=NAME (e.g. squares=12x12,square=15,marker=11,dict=DICT_4X4_100) "
         "or a YAML file with those keys. Each photo's pose comes from the board and the metric scale from its square "
         "size (instead of --scale); photos SfM misses are placed from the board; the board is kept out of the masks"))
     sfm: SfmOptions = section(SfmOptions)  # photogrammetry.sfm.SfmOptions: each field declares its check
+
+
+# The keys every capture's truth has recorded its plan by (CaptureOptions.to_dict), the camera's flat.
+_RECORDED_FLAT = ("views", "width", "height", "elevations_deg", "distance_m", "focal_mm", "sensor_width_mm",
+                  "azimuth_jitter", "axis_offset_m", "elevation_jitter_deg", "distance_jitter_m", "roll_jitter_deg",
+                  "seed")
+
+
+@dataclass(frozen=True)
+class CaptureOptions:
+    """A virtual capture session (``straw3d capture``; photogrammetry.rig.plan_cameras): the
+    camera, a geometry ``Rig`` (its focal length, sensor and image size, its distance to the
+    fruit: declared once, straw3d/camera_settings.py), and how the session goes: rings on a manual
+    turntable (the jitters are what make it manual) or a hand-held walk. Angles in degrees,
+    lengths in metres."""
+
+    views: int = rng(3, 100000, 80, integer=True, help="photos in the session, split over the rings")
+    # The paper's Olympus E-50 with its 45 mm lens at 30 cm, at a session's smaller image size.
+    camera: Rig = section(Rig, fields=RIG_CHECKS, default=Rig(width_px=1024, height_px=768))
+    elevations_deg: tuple[float, ...] = vector(0, -80.0, 80.0, (10.0, 30.0, 50.0), help=(
+        "camera heights, degrees: one ring each (turntable), or the band the height wanders in (handheld)"))
+    azimuth_jitter: float = rng(0.0, 1.0, 0.15, help="std of the turn error, as a fraction of the nominal step")
+    axis_offset_m: float = rng(0.0, 0.05, 0.003, help="turntable: the berry's distance from the turntable axis, metres")
+    elevation_jitter_deg: float = rng(0.0, 10.0, 1.0, help="std of each ring's height error, degrees")
+    distance_jitter_m: float = rng(0.0, 0.05, 0.003, help="turntable: std of each ring's distance error, metres")
+    roll_jitter_deg: float = rng(0.0, 10.0, 1.0, help="std of each ring's camera roll, degrees")
+    trajectory: str = choice(TRAJECTORIES, "turntable", help=(
+        "turntable: a ring of photos at each elevation about the turntable axis (the paper's rig); handheld: a "
+        "photographer walking an arc round the fruit, the height wandering between the lowest and highest "
+        "elevation, the distance about --distance, each photo aimed and rolled by hand"))
+    arc_deg: float = rng(30.0, 360.0, 360.0, help="handheld: the arc walked round the fruit, degrees")
+    handheld_distance_jitter: float = rng(0.0, 0.5, 0.15, help=(
+        "handheld: how far the distance wanders, as a fraction of the camera distance"))
+    aim_jitter_deg: float = rng(0.0, 10.0, 1.5, help="handheld: std of each photo's aim off the fruit, degrees")
+    motion_blur_px: float = rng(0.0, 30.0, 0.0, help=(
+        "longest motion blur of a photo, px: each photo draws a length up to this and a direction"))
+    exposure_jitter: float = rng(0.0, 1.0, 0.0, help=(
+        "auto-exposure: std of each photo's exposure change, in stops (0.2: a gain of about 0.87 to 1.15)"))
+    jpeg_quality: int = rng(30, 100, 92, integer=True, help="JPEG quality of the photos")
+    seed: int = rng(*SEED_RANGE, 0, integer=True, help="seed of the session's jitter (recorded)")
+
+    def check(self) -> "CaptureOptions":
+        """The declared ranges, then what no single field can say: a landscape image."""
+        validate(self, None, "capture")
+        if self.width < self.height:
+            raise InputError(None, f"image size {self.width}x{self.height}: use landscape (width >= height)",
+                             field="capture.camera")
+        return self
+
+    # The camera's numbers under the names the session's code and its truth file use.
+    @property
+    def width(self) -> int:
+        return self.camera.width_px
+
+    @property
+    def height(self) -> int:
+        return self.camera.height_px
+
+    @property
+    def distance_m(self) -> float:
+        return self.camera.distance_m
+
+    @property
+    def focal_mm(self) -> float:
+        return self.camera.focal_mm
+
+    @property
+    def sensor_width_mm(self) -> float:
+        return self.camera.sensor_width_mm
+
+    @property
+    def focal_px(self) -> float:
+        return float(self.camera.K()[0, 0])
+
+    @property
+    def focal_35mm(self) -> float:
+        """35 mm-equivalent focal length (what EXIF FocalLengthIn35mmFilm holds): f * 36 / sensor width."""
+        return self.focal_mm * 36.0 / self.sensor_width_mm
+
+    def to_dict(self) -> dict:
+        """The session as ground_truth/cameras.json records it ("plan"; flat, as every earlier capture)."""
+        flat = {k: getattr(self, k) for k in _RECORDED_FLAT}
+        return {**flat, "elevations_deg": list(self.elevations_deg),
+                # settings added since, recorded where they are not at their defaults (the truth of a
+                # capture made without them stays as it was)
+                **{k: v for k, v in set_fields(self).items() if k not in _RECORDED_FLAT and k != "camera"}}
 
 
 # A build reconstructs many photo sets with one ``build.reconstruct`` section: these fields are

@@ -10,6 +10,10 @@ turntable axis. What makes it a *manual* turntable, and what we therefore jitter
 * the tripod is set up again for each height: each ring has its own small elevation, distance
   and camera roll error.
 
+A hand-held session (``CaptureOptions.trajectory == "handheld"``, :func:`_handheld_cameras`) is
+the other kind: the fruit stays put and the photographer walks an arc round it, the height and
+distance wandering and each photo aimed and rolled by hand.
+
 The world frame is the mesh's own frame with +z up (the turntable axis); cameras aim at a point
 on the turntable axis at the height of ``centre``. The sun is fixed in the room, so relative to the
 berry it turns with the table: :func:`sun_direction` gives it per view.
@@ -17,69 +21,32 @@ berry it turns with the table: :func:`sun_direction` gives it per view.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import replace
 
 import numpy as np
 
 from photogrammetry.cameras import Camera
+from photogrammetry.options import CaptureOptions
 from straw3d.errors import InputError
-from straw3d.geometry.camera import Rig, intrinsics
+from straw3d.geometry.camera import intrinsics
+from straw3d.geometry.rotations import rot_x, rot_y, rotation_angle_deg
 
 UP = np.array([0.0, 0.0, 1.0])
 
 
-@dataclass(frozen=True)
-class TurntablePlan:
-    """Parameters of a capture session. Angles in degrees, lengths in metres."""
-
-    views: int = 80
-    width: int = 1024
-    height: int = 768
-    elevations_deg: tuple[float, ...] = (10.0, 30.0, 50.0)
-    distance_m: float = 0.30
-    focal_mm: float = 45.0
-    sensor_width_mm: float = 17.3  # Four Thirds: 17.3 x 13.0 mm
-    azimuth_jitter: float = 0.15  # std of the turn error, as a fraction of the nominal step
-    axis_offset_m: float = 0.003  # berry's distance from the turntable axis
-    elevation_jitter_deg: float = 1.0
-    distance_jitter_m: float = 0.003
-    roll_jitter_deg: float = 1.0
-    seed: int = 0
-
-    def check(self) -> "TurntablePlan":
-        if self.views < 3:
-            raise InputError(None, f"need at least 3 views, got {self.views}", field="views")
-        if self.width < self.height or self.width < 32 or self.height < 32:
-            raise InputError(None, f"image size {self.width}x{self.height}: use landscape, at least 32 px",
-                             field="size")
-        if not self.elevations_deg or any(not -80 < e < 80 for e in self.elevations_deg):
-            raise InputError(None, f"elevations {self.elevations_deg} must be in (-80, 80) degrees",
-                             field="elevations_deg")
-        if self.distance_m <= 0 or self.focal_mm <= 0 or self.sensor_width_mm <= 0:
-            raise InputError(None, "distance, focal length and sensor width must be positive", field="distance_m")
-        return self
-
-    @property
-    def focal_px(self) -> float:
-        return self.focal_mm / self.sensor_width_mm * self.width
-
-    @property
-    def focal_35mm(self) -> float:
-        """35 mm-equivalent focal length (what EXIF FocalLengthIn35mmFilm holds): f * 36 / sensor width."""
-        return self.focal_mm * 36.0 / self.sensor_width_mm
-
-    def to_dict(self) -> dict:
-        d = asdict(self)
-        d["elevations_deg"] = list(self.elevations_deg)
-        return d
+# The camera keys a session is often given by (width=640, ...): the Rig's own fields.
+_CAMERA_KEYS = {"width": "width_px", "height": "height_px", "distance_m": "distance_m", "focal_mm": "focal_mm",
+                "sensor_width_mm": "sensor_width_mm"}
 
 
-def default_plan(**overrides) -> TurntablePlan:
-    """The paper's rig (straw3d.geometry.camera.Rig) with our default session size."""
-    r = Rig()
-    base = dict(focal_mm=r.focal_mm, sensor_width_mm=r.sensor_width_mm, distance_m=r.distance_m)
-    base.update(overrides)
-    return TurntablePlan(**base).check()
+def default_plan(**overrides) -> CaptureOptions:
+    """A session with CaptureOptions' defaults (the paper's rig, our session size) and
+    ``overrides``, checked; the camera's numbers may be given flat (``width=640, focal_mm=100``)."""
+    camera = {_CAMERA_KEYS[k]: overrides.pop(k) for k in list(overrides) if k in _CAMERA_KEYS}
+    if "elevations_deg" in overrides:
+        overrides["elevations_deg"] = tuple(overrides["elevations_deg"])
+    plan = CaptureOptions(**overrides)
+    return replace(plan, camera=replace(plan.camera, **camera)).check()
 
 
 def look_at(centre_cam: np.ndarray, target: np.ndarray, up=UP, roll_deg: float = 0.0) -> np.ndarray:
@@ -104,13 +71,15 @@ def views_per_ring(views: int, rings: int) -> list[int]:
     return [base + (1 if i < extra else 0) for i in range(rings)]
 
 
-def plan_cameras(plan: TurntablePlan, centre, name_format: str = "photo_{:03d}.jpg") -> tuple[list[Camera], list[dict]]:
+def plan_cameras(plan: CaptureOptions, centre, name_format: str = "photo_{:03d}.jpg") -> tuple[list[Camera], list[dict]]:
     """Cameras (world = mesh frame, +z up) of one capture session around ``centre``.
 
     Returns the cameras and, per view, what a photographer's log would say (ring, nominal and
     actual turntable angle), which the capture records as ground truth.
     """
     plan.check()
+    if plan.trajectory == "handheld":
+        return _handheld_cameras(plan, np.asarray(centre, dtype=float), name_format)
     rng = np.random.default_rng(plan.seed)
     centre = np.asarray(centre, dtype=float)
     # Turntable axis: vertical, through a point a few mm from the berry's centre.
@@ -141,6 +110,45 @@ def plan_cameras(plan: TurntablePlan, centre, name_format: str = "photo_{:03d}.j
                         "turntable_nominal_deg": float(nominal % 360.0), "turntable_deg": float(turn % 360.0),
                         "distance_m": float(dist)})
             index += 1
+    return cams, log
+
+
+def _wander(rng: np.random.Generator, s: np.ndarray) -> np.ndarray:
+    """A smooth path in [-1, 1] over ``s`` in [0, 1]: two slow sines of random phase (how a hand's
+    height and distance drift over a walk round the fruit, not a per-photo jump)."""
+    p1, p2 = rng.uniform(0.0, 2.0 * np.pi, 2)
+    return 0.6 * np.sin(2.0 * np.pi * 1.0 * s + p1) + 0.4 * np.sin(2.0 * np.pi * 2.5 * s + p2)
+
+
+def _handheld_cameras(plan: CaptureOptions, centre: np.ndarray, name_format: str):
+    """A photographer walking ``arc_deg`` round the fruit (which stays put): azimuth steps with the
+    turntable's jitter, the height wandering between the lowest and highest elevation (one
+    elevation: about it, by its jitter), the distance about ``distance_m`` by
+    ``handheld_distance_jitter``, and each photo's aim and roll off by hand."""
+    rng = np.random.default_rng(plan.seed)
+    n = plan.views
+    s = np.arange(n) / max(n - 1, 1)
+    lo, hi = min(plan.elevations_deg), max(plan.elevations_deg)
+    elev_deg = (lo + hi) / 2.0 + (hi - lo) / 2.0 * _wander(rng, s) + rng.normal(0.0, plan.elevation_jitter_deg, n)
+    elev_deg = np.clip(elev_deg, -80.0, 80.0)  # the declared range: look_at has no "up" at the pole
+    dist = plan.distance_m * (1.0 + plan.handheld_distance_jitter * _wander(rng, s))
+    closed = plan.arc_deg >= 360.0
+    step = plan.arc_deg / (n if closed else max(n - 1, 1))
+    start = rng.uniform(0.0, 360.0)
+    az_deg = start + step * np.arange(n) + rng.normal(0.0, plan.azimuth_jitter * step, n)
+    roll = rng.normal(0.0, plan.roll_jitter_deg, n)
+    tilt = np.deg2rad(rng.normal(0.0, plan.aim_jitter_deg, (n, 2)))  # aimed by hand: about image x and y
+    K = intrinsics(plan.focal_px, (plan.width - 1) / 2.0, (plan.height - 1) / 2.0)
+    cams, log = [], []
+    for k in range(n):
+        e, a = np.deg2rad(elev_deg[k]), np.deg2rad(az_deg[k])
+        C = centre + dist[k] * np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+        off = rot_x(tilt[k, 0]) @ rot_y(tilt[k, 1])  # the optical axis this far off the fruit
+        R = off @ look_at(C, centre, roll_deg=roll[k])
+        cams.append(Camera(K=K, R=R, t=-R @ C, width=plan.width, height=plan.height, name=name_format.format(k)))
+        log.append({"name": cams[-1].name, "ring": 0, "elevation_deg": float(elev_deg[k]),
+                    "azimuth_deg": float(az_deg[k] % 360.0), "distance_m": float(dist[k]),
+                    "aim_off_deg": float(rotation_angle_deg(off)), "roll_deg": float(roll[k])})
     return cams, log
 
 

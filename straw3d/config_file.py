@@ -75,9 +75,10 @@ def interval(lo, hi, default=dataclasses.MISSING, *, integer=False):
     return _field(Check("interval", lo, hi, integer=integer), default)
 
 
-def vector(n, lo, hi, default=dataclasses.MISSING, *, integer=False, what="", optional=False):
-    """``n`` numbers in [lo, hi]; ``what`` says how the expected value reads (``[r, g, b] ...``)."""
-    return _field(Check("vector", lo, hi, integer=integer, n=n, what=what, optional=optional), default)
+def vector(n, lo, hi, default=dataclasses.MISSING, *, integer=False, what="", optional=False, help=""):
+    """``n`` numbers in [lo, hi] (``n`` 0: one or more, a list such as a capture's camera heights);
+    ``what`` says how the expected value reads (``[r, g, b] ...``)."""
+    return _field(Check("vector", lo, hi, integer=integer, n=n, what=what, optional=optional, help=help), default)
 
 
 def flag(default=dataclasses.MISSING, *, only_with=None, help=""):
@@ -89,10 +90,10 @@ def text(default=dataclasses.MISSING, *, optional=False, what="a string", only_w
     return _field(Check("text", optional=optional, what=what, only_with=only_with, help=help), default)
 
 
-def folder(default=dataclasses.MISSING, *, optional=False, what="a folder", exists=False):
+def folder(default=dataclasses.MISSING, *, optional=False, what="a folder", exists=False, help=""):
     """A path (read as a ``Path``, ``~`` expanded); ``exists``: it must be a directory; ``what``
     names it in the message when it is missing."""
-    return _field(Check("folder", optional=optional, what=what, exists=exists), default)
+    return _field(Check("folder", optional=optional, what=what, exists=exists, help=help), default)
 
 
 def mapping(*, what="a mapping"):
@@ -175,8 +176,9 @@ def _problem(c: Check, v, obj) -> str | None:
         bad = next((b for b in (_number_problem(c, x) for x in v) if b), None)
         return bad or (f"low {v[0]} is above high {v[1]}" if v[0] > v[1] else None)
     if c.kind == "vector":
-        what = c.what or f"{c.n} numbers in [{_num(c.lo)}, {_num(c.hi)}]"
-        if not (isinstance(v, (list, tuple)) and len(v) == c.n) or any(_number_problem(c, x) for x in v):
+        what = c.what or f"{c.n or 'one or more'} numbers in [{_num(c.lo)}, {_num(c.hi)}]"
+        if not (isinstance(v, (list, tuple)) and (len(v) == c.n if c.n else len(v) >= 1)) or any(
+                _number_problem(c, x) for x in v):
             return f"expected {what}, got {v!r}"
         return None
     raise ValueError(f"unknown check kind {c.kind!r}")
@@ -391,24 +393,33 @@ def check_value(cls, name: str, value, source=None, field: str | None = None) ->
         raise InputError(source, bad, field=field or name)
 
 
-def set_fields(obj) -> dict:
-    """The fields of the dataclass ``obj`` that differ from their declared defaults, as plain data
-    (sections walked in turn, left out when nothing in them is set): what a user gave."""
+def set_fields(obj, base=None) -> dict:
+    """The fields of the dataclass ``obj`` that differ from their declared defaults (or from the
+    object ``base``'s), as plain data (sections walked in turn, each against the default its
+    section field declares, left out when nothing in them is set): what a user gave."""
     out = {}
     for f in dataclasses.fields(obj):
         if f.metadata.get(_GIVEN) or not f.init:
             continue
         v = getattr(obj, f.name)
+        default = getattr(base, f.name) if base is not None else default_of(type(obj), f.name)
         if dataclasses.is_dataclass(v):
-            sub = set_fields(v)
+            sub = set_fields(v, default if dataclasses.is_dataclass(default) else None)
             if sub:
                 out[f.name] = sub
             continue
         if isinstance(v, dict):
             v = {k: set_fields(x) if dataclasses.is_dataclass(x) else x for k, x in v.items()}
-        if v != default_of(type(obj), f.name):
+        if v != default:
             out[f.name] = str(v) if isinstance(v, Path) else v
     return out
+
+
+def section_checks(cls, name: str) -> dict:
+    """The checks the dataclass ``cls``'s section field ``name`` declares for the fields of the
+    dataclass it holds (``section(Rig, fields=...)``): {field: Check}."""
+    f = {f.name: f for f in dataclasses.fields(cls)}[name]
+    return dict(f.metadata.get(_FIELDS, {}))
 
 
 def default_of(cls, name: str):
