@@ -3,6 +3,10 @@
 # docs/render.md "Field realism", with the measurement that chose it (BENCHMARKS.md, "Field realism
 # levers"; the real-photo figures are from benchmarks/synthetic_to_real.py, whose real crops are a
 # test set: nothing below was tuned on them beyond what the comments say).
+# On the 24 real greenhouse berries (field_ablation-20261225T131719Z.json: 9 berries x 24 views,
+# cpu-small, 3 seeds) this config gives e_top 51.4 / e_tip 108.8 px / e_phi 62.5 deg; the levers
+# that buy the most are the backdrop, the scene and the field views. Issue 22's targets (e_tip <= 25,
+# e_top <= 30 px) are not met. Render cost 1.77x configs/straw3d.yaml's per view (same run file).
 # `straw3d build --config configs/straw3d-field.yaml` (127 field-look procedural berries x 84 views).
 # Every random choice derives from `seed` (straw3d.seeds); each sample records its own seed.
 seed: 20240501
