@@ -2,6 +2,7 @@
 
 import json
 
+import numpy as np
 import pytest
 
 from straw3d.dataset.splits import (fold_berries, fold_members, load_splits, make_image_splits, make_splits,
@@ -27,6 +28,17 @@ def test_deterministic_in_seed_and_independent_of_input_order():
     assert make_splits(list(reversed(BERRIES)), k=5, seed=9) == a
     assert make_splits(BERRIES, k=5, seed=10)["folds"] != a["folds"]
     assert a["seed"] == 9 and a["grouped_by"] == "berry"
+    assert make_splits(BERRIES, k=np.int64(5), seed=np.int64(9)) == a  # numpy integers are integers
+
+
+def test_split_settings_are_checked_as_splits_options_declares_them():
+    """k, seed and by are SplitOptions' (the `straw3d splits` flags' declarations), refused by flag."""
+    with pytest.raises(InputError, match=r"--folds: 1 is out of range \[2, "):
+        make_splits(BERRIES, k=1)
+    with pytest.raises(InputError, match="--seed: -1 is out of range"):
+        make_image_splits(KEYS, k=2, seed=-1)
+    with pytest.raises(InputError, match="--folds: expected an integer"):
+        make_splits(BERRIES, k=2.5)
 
 
 def test_too_few_berries_and_bad_fold_are_input_errors():

@@ -44,8 +44,9 @@ DEFAULT_FOLDS = default_of(SplitOptions, "folds")
 
 
 def _check(k, seed, by: str = "berry") -> None:
+    """``k``, ``seed`` and ``by`` against SplitOptions' declarations (numpy integers count as integers)."""
     for name, value, flag in (("folds", k, "--folds"), ("seed", seed, "--seed"), ("by", by, "--by")):
-        check_value(SplitOptions, name, value, field=flag)
+        check_value(SplitOptions, name, int(value) if isinstance(value, np.integer) else value, field=flag)
 
 
 def make_splits(berry_ids, k: int = DEFAULT_FOLDS, seed: int = 0) -> dict:
