@@ -15,7 +15,7 @@ import json
 import cv2
 import numpy as np
 import pytest
-from fixtures.photogrammetry import YCB_MESH
+from fixtures.photogrammetry import YCB_MESH, sphere_observations
 
 from photogrammetry import rig, turntable
 from photogrammetry.options import CaptureOptions
@@ -69,14 +69,7 @@ def test_the_turntable_prior_refuses_a_handheld_walk():
     X = 0.02 * d / np.linalg.norm(d, axis=1, keepdims=True)
 
     def observe(cams):
-        oc, op, uv = [], [], []
-        for i, c in enumerate(cams):
-            px, _ = c.project(X)
-            for j in np.flatnonzero((X @ (c.centre / np.linalg.norm(c.centre))) > 0.005):
-                oc.append(i)
-                op.append(j)
-                uv.append(px[j] + rng.normal(0.0, 0.2, 2))
-        return np.array(oc), np.array(op), np.array(uv)
+        return sphere_observations(cams, X, noise_px=0.2, rng=rng)
 
     walk, _ = rig.plan_cameras(_handheld(views=24), np.zeros(3))
     out = turntable.refine_with_turntable(walk, X, *observe(walk))

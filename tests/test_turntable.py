@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fixtures.photogrammetry import MIDDLEBURY
+from fixtures.photogrammetry import MIDDLEBURY, sphere_observations
 
 from photogrammetry import rig, turntable
 from photogrammetry.align import compare_cameras
@@ -114,14 +114,7 @@ def test_hand_held_photos_are_not_forced_onto_a_turntable():
         cams.append(Camera(K=K, R=R, t=-R @ C, width=640, height=480, name=f"h{i:02d}.jpg"))
     d = rng.normal(size=(400, 3))
     X = 0.02 * d / np.linalg.norm(d, axis=1, keepdims=True)
-    oc, op, uv = [], [], []
-    for i, c in enumerate(cams):
-        px, _ = c.project(X)
-        for j in np.flatnonzero((X @ (c.centre / np.linalg.norm(c.centre))) > 0.005):
-            oc.append(i)
-            op.append(j)
-            uv.append(px[j])
-    out = turntable.refine_with_turntable(cams, X, oc, op, uv)
+    out = turntable.refine_with_turntable(cams, X, *sphere_observations(cams, X))
     assert not out.accepted
     assert "not a turntable session" in out.reason or "worse than free cameras" in out.reason
     assert out.summary()["accepted"] is False
