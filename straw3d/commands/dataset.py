@@ -6,8 +6,8 @@ from __future__ import annotations
 import dataclasses
 import sys
 
-from straw3d.commands.options_cli import add_options, options_from_args
-from straw3d.config_file import check_of, settings_of
+from straw3d.commands.options_cli import add_options, add_overrides, options_from_args
+from straw3d.config_file import settings_of
 from straw3d.dataset.importers.options import FORMATS, CropSettings, ImportOptions
 
 
@@ -48,12 +48,8 @@ def register(subparsers) -> None:
                    "berries without an outline")
     i.add_argument("--config", default=None, help="take crop_margin, image_size and background from this config's "
                    "render section (default: the render defaults, as configs/straw3d.yaml)")
-    # --margin / --image-size: the declarations' type and help; unset, they come from --config
-    for name, flag_ in (("crop_margin", "--margin"), ("image_size", "--image-size")):
-        c = check_of(CropSettings, name)
-        i.add_argument(flag_, dest=name, type=int if c.integer else float, default=None,
-                       metavar=flag_.lstrip("-").upper().replace("-", "_"),
-                       help=f"{c.help} ([{c.lo:g}, {c.hi:g}]; default: the config's render.{name})")
+    # --margin / --image-size: over --config's render section, as the declarations give them
+    add_overrides(i, CropSettings, ["crop_margin", "image_size"], flags={"crop_margin": "--margin"})
     i.add_argument("--berry-label", nargs="+", default=None, metavar="NAME",
                    help="only boxes/outlines (LabelMe), categories (COCO) or classes (YOLO) of these names are berries")
     add_options(i, ImportOptions)

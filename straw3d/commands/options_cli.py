@@ -21,7 +21,7 @@ def help_text(check, default, override: bool = False) -> str | None:
         return None
     notes = []
     if check.kind == "number":
-        lo, hi = (int(x) if check.integer and abs(x) != float("inf") else x for x in (check.lo, check.hi))
+        lo, hi = (int(x) if check.integer and abs(x) != float("inf") else f"{x:g}" for x in (check.lo, check.hi))
         notes.append(f"{'(' if check.lo_open else '['}{lo}, {hi}]")
     if check.kind == "vector":
         notes.append(f"each in [{check.lo:g}, {check.hi:g}]")
